@@ -86,7 +86,7 @@ def test_worker_repeats_the_protocol_constants():
     consts = {t.id: n.value.value for n in tree.body if isinstance(n, ast.Assign)
               for t in n.targets if isinstance(t, ast.Name) and isinstance(n.value, ast.Constant)}
     for name in ("REQ_HELLO", "REQ_CALL", "RESP_READY", "RESP_RESULT", "RESP_ERROR", "OFF_REQ_SEQ",
-                 "OFF_RESP_SEQ", "OFF_BOOT", "BOOT_MAGIC", "OFF_REQ", "MAX_NDIM"):
+                 "OFF_RESP_SEQ", "OFF_BOOT", "OFF_CPU", "OFF_WCPU", "BOOT_MAGIC", "OFF_REQ", "MAX_NDIM"):
         assert consts[name] == getattr(protocol, name), name
 
 
@@ -94,6 +94,7 @@ def test_worker_repeats_the_protocol_constants():
 # calls
 # ---------------------------------------------------------------------------
 SOURCE = textwrap.dedent("""
+    import os, time
     import numpy as np
 
     def control(t, q, qd, q_d, qd_d, qdd_d):
@@ -117,6 +118,15 @@ SOURCE = textwrap.dedent("""
 
     def ints():
         return [1, 2, 3]
+
+    def positive(x):
+        return x > 0         # a bool: counts as 1.0 / 0.0
+
+    def affinity():
+        return sorted(os.sched_getaffinity(0))
+
+    def cpu_time():
+        return time.process_time()
 """)
 
 
@@ -136,6 +146,7 @@ def test_calls_return_what_the_same_code_computes_in_process():
         assert r.call("scalar", 1.5).shape == ()
         assert np.array_equal(r.call("scalar", 1.5, expect_shape=(1,)), [3.0])
         assert np.array_equal(r.call("ints", expect_shape=(3,)), [1.0, 2.0, 3.0])
+        assert r.call("positive", 2.0) == 1.0 and r.call("positive", -2.0) == 0.0
         # arguments arrive as float, writable float64 arrays of the right shape
         assert np.array_equal(r.call("types", 1.0, q, np.zeros((2, 3))), [1.0, 1.0, 1.0])
         before = q.copy()
@@ -143,6 +154,30 @@ def test_calls_return_what_the_same_code_computes_in_process():
         assert np.array_equal(q, before) and np.all(out == 99.0)
         out[0] = 1.0  # the answer is a fresh writable array
         assert r.output() == ""
+
+
+def test_paired_calls_keep_the_worker_on_the_callers_cpu_and_an_idle_worker_sleeps():
+    # Pairing is what keeps a call a same-CPU hand-over (see app/sandbox/runner.py);
+    # the runner turns it on by itself when the worker answers from another CPU.
+    from app.sandbox import runner as runner_module
+    full = sorted(os.sched_getaffinity(0))
+    with SandboxRunner(SOURCE, FAST) as r:
+        if runner_module._getcpu is not None and len(full) > 1:
+            r._pair = 3
+            got = r.call("affinity").tolist()
+            assert got == [r._ch.hint - 1], (got, r._ch.hint)  # the CPU this thread ran on
+            assert sorted(os.sched_getaffinity(0)) == full     # this thread is unpinned again
+            r._pair = 1  # the last paired call releases the worker
+            assert r.call("affinity").tolist() == full
+        # An idle worker sleeps on its doorbell: it burns no CPU between calls.
+        c0 = float(r.call("cpu_time"))
+        time.sleep(0.3)
+        c1 = float(r.call("cpu_time"))
+        assert c1 - c0 < 0.03, f"the idle worker used {c1 - c0:.3f} s of CPU in 0.3 s"
+    with SandboxRunner(SOURCE, FAST, pin=False) as r:
+        for _ in range(20):
+            assert r.call("affinity").tolist() == full  # placement left to the kernel
+        assert r._pair == 0
 
 
 def test_wrong_shape_and_name_are_rejected():

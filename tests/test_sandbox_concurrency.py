@@ -8,6 +8,7 @@ trajectory must equal the same loop run in-process exactly.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import threading
 import time
@@ -36,6 +37,39 @@ ATTACKS = ([("infinite_loop", "control", ARGS)] * 4 + [("sleep_forever", "contro
            + [("fork_bomb", "control", ARGS)] * 3 + [("memory_bomb", "control", ARGS)] * 2
            + [("huge_print", "control", ARGS)] * 2 + [("segfault", "control", ARGS)] * 2
            + [("recursion_bomb", "deep", ())] * 2 + [("kill_parent", "kill_all", (float(os.getpid()),))] * 2)
+
+
+def stray_processes(uids: set[int]) -> dict[int, list[int]]:
+    """Processes running as one of ``uids`` although no live runner holds it.
+
+    A closed runner frees its uid, and another server process on this machine
+    may lease it at once: a uid whose lock file is held is in use, not a leftover.
+    """
+    from app.sandbox.confinement import _lock_dir
+
+    by_uid: dict[int, list[int]] = {}
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/status") as f:
+                    uid = next(int(line.split()[1]) for line in f if line.startswith("Uid:"))
+            except (OSError, StopIteration):
+                continue
+            if uid in uids:
+                by_uid.setdefault(uid, []).append(int(name))
+    stray = {}
+    for uid, pids in by_uid.items():
+        fd = os.open(os.path.join(_lock_dir(), str(uid)), os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            continue  # leased again by a live runner
+        finally:
+            os.close(fd)
+        alive = [p for p in pids if os.path.exists(f"/proc/{p}")]
+        if alive:
+            stray[uid] = alive
+    return stray
 
 
 def servo_run(control, n_ticks: int = 5000, dt: float = 1e-3) -> np.ndarray:
@@ -109,8 +143,11 @@ def test_twenty_hostile_submissions_do_not_disturb_a_normal_run():
         assert what != "ERROR", (name, detail)
         if name in ("huge_print", "kill_parent"):
             # may answer (output capped, kills refused) or fail (256 MiB is tight
-            # for a 100 MB string; killing its own group): never disturb others
-            assert what in ("answered", "SubmissionError", "SubmissionCrashed"), (name, what, detail)
+            # for a 100 MB string; killing its own group; pushing 100 MB through
+            # the output pipe within the 2 s call limit while 20 others share two
+            # CPUs): never disturb others
+            assert what in ("answered", "SubmissionError", "SubmissionCrashed", "SubmissionTimeout"), \
+                (name, what, detail)
         else:
             # every runaway or crashing attacker got a clear failing reason
             assert what in ("SubmissionTimeout", "SubmissionCrashed", "SubmissionError"), (name, what, detail)
@@ -118,15 +155,5 @@ def test_twenty_hostile_submissions_do_not_disturb_a_normal_run():
     if os.geteuid() == 0:
         uids = {r[3] for r in results.values()}
         assert len(uids) == 20  # one uid per concurrent worker
-        leftovers = []
-        for name in os.listdir("/proc"):
-            if name.isdigit():
-                try:
-                    with open(f"/proc/{name}/status") as f:
-                        uid = next(int(line.split()[1]) for line in f if line.startswith("Uid:"))
-                except (OSError, StopIteration):
-                    continue
-                if uid in uids:
-                    leftovers.append(name)
-        assert not leftovers
+        assert not stray_processes(uids)
     assert normal_done - t0 < 180

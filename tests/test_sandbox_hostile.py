@@ -105,13 +105,14 @@ def fresh_after():
         assert fresh.call("ping", 1.0) == 3.0
 
 
-def run(name: str, fn: str = "control", args: tuple = ARGS, **subs: object):
+def run(name: str, fn: str = "control", args: tuple = ARGS, timeout: float | None = None,
+        **subs: object):
     """Start the hostile submission, call ``fn(*args)``; return (runner, uid, result or the SubmissionError)."""
     r = SandboxRunner(hostile(name, **subs), LIMITS)
     r.start()
     uid = r.uid
     try:
-        out: object = r.call(fn, *args)
+        out: object = r.call(fn, *args, timeout=timeout)
     except SubmissionError as e:
         out = e
     return r, uid, out
@@ -153,7 +154,9 @@ def test_fork_bomb_is_bounded_by_rlimit_nproc_and_fully_killed(fresh_after):
 
 
 def test_memory_bomb_hits_the_address_space_limit(fresh_after):
-    r, uid, out = run("memory_bomb")
+    # Filling 512 MiB takes well under a second on a quiet machine but several on
+    # a loaded one: this test is about the limit, not the time, so it gets 30 s.
+    r, uid, out = run("memory_bomb", timeout=30.0)
     assert isinstance(out, SubmissionError) and out.exc_type == "MemoryError", out
     with pytest.raises(SubmissionError, match="MemoryError"):
         r.call("numpy_bomb")
@@ -233,19 +236,23 @@ def bad():
     ("matrix", "shape \\(3, 3\\), expected shape \\(3,\\)"),
     ("string", "returned a str"),
     ("numeric_strings", "dtype <U3"),
-    ("none", "returned a NoneType"),
+    ("none", "returned None \\(is a return statement missing\\?\\)"),
     ("dict_", "returned a dict"),
     ("huge", "10000000 numbers \\(at most 65536"),
     ("huge_list", "10000000 numbers \\(at most 65536"),
     ("complex_", "dtype complex128"),
     ("sneaky", "returned a Sneaky"),
-    ("bools", "dtype bool"),
     ("ragged", "not an array of numbers"),
 ])
 def test_bad_return_values_are_rejected_with_a_reason(bad, fn, why):
     with pytest.raises(BadReturnValue, match=why):
         bad.call(fn, expect_shape=(3,))
     assert np.array_equal(bad.call("ok", expect_shape=(3,)), [1.0, 2.0, 3.0])
+
+
+def test_bools_count_as_zero_and_one(bad):
+    # Yes/no functions (``return a * x > 0``) may answer with a bool: 1.0 or 0.0.
+    assert bad.call("bools", expect_shape=(3,)).tolist() == [1.0, 0.0, 1.0]
 
 
 # ---------------------------------------------------------------------------
@@ -440,10 +447,16 @@ def test_forged_frames_in_shared_memory_are_protocol_violations(kind):
 
 
 def test_no_sandbox_process_is_left_behind(sentinel, bad):
-    # Runs last in this file (tests run in order): only the two module-wide
-    # workers (sentinel and the bad-answers runner) may remain.
+    # Runs last in this file (tests run in order). A leftover is a process
+    # running as a sandbox uid that no live runner holds (its lock file is
+    # free). Other server processes on this machine may hold uids of their
+    # own, so held uids are skipped rather than required to be ours.
+    import fcntl
+
+    from app.sandbox.confinement import _lock_dir
+
     time.sleep(0.1)
-    leftovers = []
+    by_uid: dict[int, list[int]] = {}
     for name in os.listdir("/proc"):
         if name.isdigit():
             try:
@@ -452,5 +465,18 @@ def test_no_sandbox_process_is_left_behind(sentinel, bad):
             except (OSError, StopIteration):
                 continue
             if UID_BASE <= uid < UID_BASE + UID_COUNT:
-                leftovers.append(uid)
-    assert set(leftovers) <= {sentinel.uid, bad.uid}, leftovers
+                by_uid.setdefault(uid, []).append(int(name))
+    assert sentinel.uid in by_uid or sentinel.uid is None  # the check does see live workers
+    leftovers = {}
+    for uid, pids in by_uid.items():
+        if uid in (sentinel.uid, bad.uid):
+            continue
+        fd = os.open(os.path.join(_lock_dir(), str(uid)), os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            continue  # held by a live runner (of this or another process)
+        finally:
+            os.close(fd)
+        leftovers[uid] = [p for p in pids if os.path.exists(f"/proc/{p}")]  # not just exited
+    assert not {u: p for u, p in leftovers.items() if p}, leftovers

@@ -290,7 +290,7 @@ def _format_exception(prefix: str, reply: dict) -> str:
 
 
 class SubprocessRunner:
-    """Stand-in runner until ``app.sandbox`` lands: one child interpreter per session.
+    """Fallback runner where ``app.sandbox`` cannot be imported: one child interpreter per session.
 
     Parameters
     ----------
@@ -317,7 +317,11 @@ class _SandboxSession:
     """A :class:`app.sandbox.SandboxRunner` seen through the :class:`Session` protocol.
 
     The sandbox raises its own ``SubmissionError`` family; the grader speaks
-    :class:`StudentCodeError`, so errors are translated (same messages).
+    :class:`StudentCodeError`, so errors are translated (same messages). The
+    two families are not merged because their ``reason`` differs: the
+    sandbox's is the message for the student, the grader's is the short code
+    ("timeout", "bad_output", ...) that ``grade.py`` and ``checks.py`` record;
+    the sandbox's code is its ``kind``, which the translation maps.
     """
 
     def __init__(self, inner: Any, errors: dict[str, type[StudentCodeError]], base: type[Exception]):

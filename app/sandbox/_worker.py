@@ -39,6 +39,8 @@ RESP_ERROR = 12
 OFF_REQ_SEQ = 0
 OFF_RESP_SEQ = 64
 OFF_BOOT = 128
+OFF_CPU = 192
+OFF_WCPU = 256
 BOOT_MAGIC = 0x5AFEB007
 OFF_REQ = 4096
 MAX_NDIM = 4
@@ -112,7 +114,7 @@ def _setup(opts):
     _prctl(PR_SET_PDEATHSIG, 9)
     _prctl(PR_SET_NO_NEW_PRIVS, 1)
     shm, req_bell, resp_bell = int(opts["shm"]), int(opts["req-bell"]), int(opts["resp-bell"])
-    os.set_blocking(req_bell, False)
+    os.set_blocking(req_bell, True)  # the worker sleeps in read() until rung
     os.set_blocking(resp_bell, False)
     seccomp_fd = int(opts.get("seccomp", "-1"))
     keep = {0, 1, 2, shm, req_bell, resp_bell, seccomp_fd}
@@ -147,13 +149,11 @@ def main():
     max_values = int(opts.get("max-values", "65536"))
     off_resp = int(opts["resp-off"])
     resp_cap = int(opts["resp-cap"])
-    spin_max = float(opts.get("spin-us", "100")) * 1e-6
 
     import json
     import linecache
     import traceback
     import types
-    from time import perf_counter as clock
 
     import numpy as np
 
@@ -166,27 +166,27 @@ def main():
     ndarray = np.ndarray
     unpack_from = HEADER.unpack_from
     pack_header = HEADER.pack
-    yield_ = os.sched_yield
     read = os.read
     write = os.write
-    import select
-    bell_poll = select.poll()
-    bell_poll.register(req_bell, select.POLLIN)
-    sleep = bell_poll.poll
+    setaffinity = getattr(os, "sched_setaffinity", None)
+    home = tuple(os.sched_getaffinity(0)) if setaffinity is not None else ()
+    cpu_hint = mv[OFF_CPU:OFF_CPU + 4].cast("I")
+    wcpu = mv[OFF_WCPU:OFF_WCPU + 4].cast("I")
+    try:
+        import ctypes
+        getcpu = ctypes.CDLL(None).sched_getcpu
+        getcpu.restype = ctypes.c_int
+        getcpu.argtypes = []
+        getcpu()
+    except (OSError, AttributeError):
+        def getcpu():
+            return -1
 
     def ring():
         try:
             write(resp_bell, b"\0")
         except BlockingIOError:
             pass  # the pipe is full of rings: the trusted side will wake anyway
-
-    def drain_bell():
-        """Read stale rings; exit when the trusted side has closed the channel."""
-        try:
-            if not read(req_bell, 65536):
-                os._exit(0)
-        except BlockingIOError:
-            pass
 
     try:
         sys.stdout.reconfigure(line_buffering=True)
@@ -201,9 +201,8 @@ def main():
             except Exception:
                 pass
 
-    # state: [sequence number of the request being answered, time the last
-    # answer was sent, EWMA of the gap between an answer and the next request]
-    state = [0, clock(), 20e-6]
+    # state: [sequence number of the request being answered, CPU hint followed]
+    state = [0, 0]
 
     def send(frame):
         """Put one answer into the response area and ring the trusted side."""
@@ -213,37 +212,36 @@ def main():
                                "message": "the answer is too large"}).encode()
             frame = pack_header(len(body), RESP_ERROR, 0, 0) + body
         mv[off_resp:off_resp + len(frame)] = frame
+        wcpu[0] = getcpu() + 1
         resp_seq[0] = state[0]  # after the frame: x86 stores become visible in order
         ring()
-        state[1] = clock()
 
     def send_json(kind, obj):
         body = json.dumps(obj).encode("utf-8", "replace")
         send(pack_header(len(body), kind, 0, 0) + body)
 
     def wait_request(want):
-        """Wait until the trusted side has posted request number ``want``.
+        """Sleep until the trusted side has posted request number ``want``.
 
-        Adaptive spin: when requests have been coming back to back (short gap
-        between our answer and the next request), poll the sequence number
-        for up to twice that gap, yielding the CPU now and then, instead of
-        sleeping on the doorbell (a wake-up costs several microseconds). When
-        ticks are farther apart the spin switches itself off.
+        No spinning: the trusted side waits for our answer while we compute
+        and we wait for its next request while it steps the simulation, so
+        one CPU serves both, and a process that spins would only keep the
+        other one from running. A ring left over from a request seen before
+        its ring was read makes one read return at once; the loop looks again.
         """
-        t_sent, gap = state[1], state[2]
-        if gap < spin_max / 2:
-            until = t_sent + 2 * gap + 5e-6
-            n = 0
-            while req_seq[0] != want:
-                n += 1
-                if n & 15 == 0:
-                    if clock() > until:
-                        break
-                    yield_()
         while req_seq[0] != want:
-            sleep()  # until rung (stale rings just loop) or the trusted side closes
-            drain_bell()
-        state[2] = gap + 0.125 * (min(clock() - t_sent, 1.0) - gap)
+            if not read(req_bell, 65536):
+                os._exit(0)  # the trusted side closed the channel
+
+    def follow_cpu():
+        """Run on the CPU the trusted side names, or anywhere again (a hint for
+        speed; see app/sandbox/runner.py)."""
+        c = state[1] = cpu_hint[0]
+        if setaffinity is not None:
+            try:
+                setaffinity(0, (c - 1,) if c else home)
+            except (OSError, ValueError):
+                pass  # e.g. a CPU outside our cpuset: stay where we are
 
     def describe(exc, kind):
         """An ERROR object for an exception raised by the student's code."""
@@ -264,7 +262,6 @@ def main():
     ring()
 
     # ---- HELLO: execute the submission --------------------------------
-    state[2] = 1.0  # no spinning while the trusted side prepares
     wait_request(1)
     state[0] = 1
     body_len, kind, _, _ = unpack_from(mm, OFF_REQ)
@@ -284,7 +281,6 @@ def main():
         os._exit(0)
     names = sorted(k for k, v in vars(module).items() if callable(v) and not k.startswith("_"))
     send_json(RESP_READY, {"functions": names[:200]})
-    state[2] = 20e-6
 
     # ---- CALL loop ------------------------------------------------------
     layouts = {}
@@ -296,9 +292,9 @@ def main():
         want = (state[0] + 1) & 0xFFFFFFFF
         if req_seq[0] != want:
             wait_request(want)
-        elif not want & 1023:
-            drain_bell()  # rings left over while spinning
         state[0] = want
+        if cpu_hint[0] != state[1]:
+            follow_cpu()
         body_len, kind, nargs, name_len = unpack_from(mm, OFF_REQ)
         if kind != REQ_CALL:
             os._exit(98)
@@ -331,20 +327,21 @@ def main():
             except Exception:
                 pass
             mv[off_resp:off_resp + len(frame)] = frame
+            wcpu[0] = getcpu() + 1
             resp_seq[0] = state[0]
             ring()
-            state[1] = clock()
             continue
         try:
             if type(res) is ndarray:
                 arr = res
-            elif isinstance(res, (bool, np.bool_)):
-                raise _BadReturn("a bool")
-            elif isinstance(res, (int, float, np.integer, np.floating, list, tuple, ndarray)):
+            elif res is None:
+                raise _BadReturn("None (is a return statement missing?)")
+            elif isinstance(res, (int, float, bool, np.integer, np.floating, np.bool_, list, tuple, ndarray)):
                 arr = np.asarray(res)
             else:
                 raise _BadReturn("a %s" % type(res).__name__)
-            if arr.dtype.kind not in "fiu":
+            # bool counts as 0/1, for yes/no functions (``return a * x > 0``)
+            if arr.dtype.kind not in "fiub":
                 raise _BadReturn("an array of dtype %s" % arr.dtype)
             if arr.ndim > MAX_NDIM:
                 raise _BadReturn("an array with %d dimensions (at most %d allowed)" % (arr.ndim, MAX_NDIM))

@@ -62,6 +62,9 @@ LEVELS = (RLIMITS, BUBBLEWRAP)
 UID_BASE = int(os.environ.get("NCLAB_SANDBOX_UID_BASE", "2147000000"))
 UID_COUNT = int(os.environ.get("NCLAB_SANDBOX_UID_COUNT", "1000"))
 
+#: Longest time a uid sweep keeps killing and waiting for the uid's processes to exit [s].
+SWEEP_TIMEOUT_S = 5.0
+
 #: Where the app package is mounted inside bubblewrap.
 SANDBOX_LIB = "/sandbox/lib"
 SANDBOX_WORK = "/sandbox/work"
@@ -229,16 +232,24 @@ def sweep_uid(uid: int) -> None:
         cmd = [kill, "-s", "KILL", "--", "-1"]
     else:
         cmd = [host().python, "-I", "-S", "-c", "import os\ntry:\n os.kill(-1, 9)\nexcept OSError:\n pass"]
-    for _ in range(3):
-        if not _uid_processes(uid):
+    # Killed processes still need CPU time to exit (a fork bomb pinned to one
+    # busy CPU takes a while), and until they are gone they count against the
+    # uid's RLIMIT_NPROC: keep killing and looking for a bounded time.
+    end = time.monotonic() + SWEEP_TIMEOUT_S
+    last_kill = -1.0
+    while _uid_processes(uid):
+        now = time.monotonic()
+        if now > end:
             return
-        try:
-            subprocess.run(cmd, user=uid, group=uid, extra_groups=[], env=_CLEAN_ENV, cwd="/",
-                           close_fds=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, timeout=10)
-        except (OSError, subprocess.SubprocessError):
-            pass
-        time.sleep(0.01)  # let the kernel finish the kills before looking again
+        if now - last_kill > 0.05:
+            last_kill = now
+            try:
+                subprocess.run(cmd, user=uid, group=uid, extra_groups=[], env=_CLEAN_ENV, cwd="/",
+                               close_fds=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, timeout=10)
+            except (OSError, subprocess.SubprocessError):
+                pass
+        time.sleep(0.005)
 
 
 def _user_process_count() -> int:

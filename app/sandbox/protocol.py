@@ -8,16 +8,19 @@ worker cannot make the trusted side's mapping fault), holding::
     offset 0     u32 request sequence number   (written by the trusted side)
     offset 64    u32 response sequence number  (written by the worker)
     offset 128   u32 BOOT_MAGIC once the worker is confined (before any student code)
+    offset 192   u32 CPU the worker should run on, + 1; 0 = anywhere (trusted side)
+    offset 256   u32 CPU the worker answered from, + 1 (worker; a hint, untrusted)
     offset 4096  request area  (one frame)
     then         response area (one frame)
 
-plus two eventfds as doorbells. A side writes its frame into its area, then
-the sequence number, then rings the other side's doorbell (always: that is a
-sub-microsecond system call when nobody sleeps on it, and it makes lost
-wake-ups impossible). The waiting side first polls the sequence number for a
-short, adaptive time, then sleeps on its doorbell. Ordering relies on x86-64
-stores becoming visible in program order; on other CPUs the runner refuses to
-use the shared-memory channel (see ``runner``).
+plus two pipes as doorbells. A side writes its frame into its area, then the
+sequence number, then rings the other side's doorbell (always: a write of one
+byte costs well under a microsecond when nobody sleeps on it, and it makes
+lost wake-ups impossible). The waiting side sleeps on its doorbell until the
+sequence number it waits for is there; neither side spins (see ``runner``
+for why, and for the CPU words). Ordering relies on x86-64 stores becoming
+visible in program order; on other CPUs the runner refuses to use the
+shared-memory channel.
 
 The trusted side copies a response out of the shared area before looking at
 it, so a worker rewriting the area concurrently can only change its own
@@ -70,6 +73,8 @@ RESP_ERROR = 12   # body: JSON {"kind", "type", "message", "traceback", "line"}
 OFF_REQ_SEQ = 0
 OFF_RESP_SEQ = 64
 OFF_BOOT = 128
+OFF_CPU = 192
+OFF_WCPU = 256
 BOOT_MAGIC = 0x5AFEB007
 OFF_REQ = 4096
 

@@ -16,10 +16,23 @@ type-checked and truncated.
 
 Channel (see :mod:`app.sandbox.protocol`): frames in sealed shared memory,
 two pipes as doorbells, a third pipe for the worker's stdout/stderr (drained
-into a capped buffer), and a pidfd to notice the worker's exit at once. Both
-sides poll the shared memory for a short adaptive time before sleeping on
-their doorbell; a round trip then needs no scheduler wake-up when calls come
-back to back, which is where most of a pipe round trip's time goes.
+into a capped buffer), and a pidfd to notice the worker's exit at once.
+
+Speed: a call hands the CPU over between two processes that never need to run
+at the same time (the caller waits for the answer, the worker for the next
+call), so neither side spins: both sleep on their doorbell, and an idle worker
+uses no CPU. A hand-over on one CPU costs a few microseconds (the woken worker
+often runs at once and answers before the caller even sleeps); waking a
+sleeping process on another CPU that is idle costs tens of microseconds on a
+virtual machine, and the kernel prefers exactly that when a CPU is idle, which
+made the median round trip slow on a quiet machine. So when the worker
+answers from another CPU than the caller's, the runner *pairs* them for the
+next calls: the worker pins itself to the CPU the caller names in the shared
+memory, and once the caller has been woken on another CPU as well, its thread
+also stays on that CPU while it sleeps for an answer (only during the sleep:
+it is unpinned before anything else runs). On a busy machine both usually
+share a CPU anyway and nothing is pinned. Affinity is a performance hint,
+not a limit: the worker may change its own, which costs it nothing but speed.
 """
 
 from __future__ import annotations
@@ -43,9 +56,9 @@ from app.sandbox.confinement import BUBBLEWRAP, LEVELS, RLIMITS, Spawned, host, 
 from app.sandbox.errors import (BadReturnValue, MissingFunction, SandboxError, SubmissionCrashed,
                                 SubmissionError, SubmissionTimeout)
 from app.sandbox.limits import Limits
-from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_JSON_BYTES, MAX_NDIM, OFF_BOOT, OFF_REQ,
-                                  OFF_REQ_SEQ, OFF_RESP_SEQ, REQ_CALL, REQ_HELLO, RESP_ERROR, RESP_READY,
-                                  RESP_RESULT, align8, area_sizes)
+from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_JSON_BYTES, MAX_NDIM, OFF_BOOT, OFF_CPU, OFF_REQ,
+                                  OFF_REQ_SEQ, OFF_RESP_SEQ, OFF_WCPU, REQ_CALL, REQ_HELLO, RESP_ERROR,
+                                  RESP_READY, RESP_RESULT, align8, area_sizes)
 
 __all__ = ["SandboxRunner", "SandboxSessionRunner", "confinement_report", "detect_level"]
 
@@ -57,6 +70,42 @@ _POLLIN = select.POLLIN | select.POLLHUP | select.POLLERR
 _SIGNALS = {4: "SIGILL", 6: "SIGABRT", 7: "SIGBUS", 8: "SIGFPE", 9: "SIGKILL", 11: "SIGSEGV",
             13: "SIGPIPE", 15: "SIGTERM", 24: "SIGXCPU", 25: "SIGXFSZ", 31: "SIGSYS"}
 _UNPACKERS: dict[int, Any] = {}
+#: Calls that stay paired on one CPU once the worker was seen answering from another one.
+_PAIR_CALLS = 4096
+
+
+def _find_getcpu() -> Any:
+    """glibc's ``sched_getcpu`` (Python 3.11 has no binding), or None."""
+    try:
+        import ctypes
+        f = ctypes.CDLL(None, use_errno=True).sched_getcpu
+        f.restype = ctypes.c_int
+        f.argtypes = []
+        return f if f() >= 0 and hasattr(os, "sched_setaffinity") else None
+    except (OSError, AttributeError):
+        return None
+
+
+_getcpu = _find_getcpu()
+
+
+def _pin_thread(cpu: int) -> Any:
+    """Pin the calling thread to ``cpu``; return its previous mask (None: nothing done)."""
+    try:
+        mask = os.sched_getaffinity(0)
+        if len(mask) < 2 or cpu not in mask:
+            return None
+        os.sched_setaffinity(0, (cpu,))
+        return mask
+    except OSError:
+        return None
+
+
+def _unpin_thread(mask: Any) -> None:
+    try:
+        os.sched_setaffinity(0, mask)
+    except OSError:
+        pass
 
 
 def _unpacker(n: int) -> Any:
@@ -84,12 +133,11 @@ class SandboxRunner:
         Confinement level, ``"bubblewrap"`` or ``"rlimits"``; ``None`` picks
         the strongest available (:func:`detect_level`). Asking for
         ``"bubblewrap"`` where it cannot work raises :class:`SandboxError`.
-    spin_us
-        Longest time either side polls the shared memory for the other's
-        message (yielding the CPU now and then) before sleeping on its
-        doorbell [us]. Adaptive: a side polls for about twice the recent
-        latency, and not at all when that exceeds half of ``spin_us``, so a
-        simulation with long ticks costs no spinning. 0 always sleeps.
+    pin
+        Pair the worker with the calling thread on one CPU whenever it is
+        seen answering from another one (default; see the module docstring).
+        ``False`` leaves placement to the kernel (for comparison in
+        ``bench/sandbox_overhead.py``).
 
     A runner is one warm worker for one submission, reused across calls and
     never shared with another submission. Calls are serialised by a lock; use
@@ -98,7 +146,7 @@ class SandboxRunner:
     """
 
     def __init__(self, source: str, limits: Limits | None = None, *, level: str | None = None,
-                 spin_us: float = 100.0):
+                 pin: bool = True):
         if not isinstance(source, str):
             raise TypeError(f"source must be a str, got {type(source).__name__}")
         self.limits = limits if limits is not None else Limits()
@@ -113,8 +161,9 @@ class SandboxRunner:
         self._level_req = level
         self._probe_level: str | None = None  # set by the level probe, which must not recurse
         self.level: str | None = None
-        self._spin_max = max(0.0, float(spin_us)) * 1e-6
-        self._latency = 20e-6  # EWMA of the answer latency [s], drives the spin
+        self._pin = bool(pin) and _getcpu is not None
+        self._pair = 0  # calls left with the worker kept on the caller's CPU
+        self._pin_sleep = 0  # calls left in which the caller also sleeps on that CPU
         self._lock = threading.RLock()
         self._sp: Spawned | None = None
         self._dead: SubmissionError | None = None
@@ -169,8 +218,7 @@ class SandboxRunner:
             try:
                 self._sp = spawn(self.level, self.limits, channel=ch.child_fds, out_w=ch.out_w,
                                  options={"shm-size": str(ch.size), "resp-off": str(ch.off_resp),
-                                          "resp-cap": str(ch.resp_cap),
-                                          "spin-us": repr(self._spin_max * 1e6)})
+                                          "resp-cap": str(ch.resp_cap)})
             except BaseException:
                 ch.close()
                 raise
@@ -298,9 +346,7 @@ class SandboxRunner:
             try:
                 kind, count, buf = self._exchange(frame, t0 + min(limit, budget), name, budget < limit)
             finally:
-                dt = time.monotonic() - t0
-                self._used += dt
-                self._latency += 0.125 * (min(dt, 1.0) - self._latency)
+                self._used += time.monotonic() - t0
             if kind == RESP_RESULT:
                 return self._result(name, count, buf, expect_shape)
             if kind == RESP_ERROR:
@@ -393,28 +439,34 @@ class SandboxRunner:
                              f"at most {ch.req_cap})")
         seq = self._seq = (self._seq + 1) & 0xFFFFFFFF
         ch.mv[OFF_REQ:OFF_REQ + len(frame)] = frame
+        cpu = -1
+        if self._pair:
+            # Paired: the worker runs on this thread's CPU, so that the ring wakes
+            # it there and, usually, it answers before this thread even sleeps.
+            self._pair -= 1
+            cpu = _getcpu()
+            hint = cpu + 1 if self._pair else 0  # the last paired call releases the worker
+            if hint != ch.hint:
+                ch.hint = ch.cpu[0] = hint
         ch.req_seq[0] = seq  # after the frame: x86 stores become visible in order
         ch.ring()
         resp_seq = ch.resp_seq
         if resp_seq[0] != seq:
-            if self._latency < self._spin_max / 2:
-                # Fast path: poll the shared word for about twice the recent
-                # latency, yielding now and then so that a worker waiting for
-                # this core can run; a doorbell wake-up costs more.
-                clock = time.perf_counter
-                until = clock() + 2 * self._latency + 5e-6
-                yield_ = os.sched_yield
-                n = 0
-                while resp_seq[0] != seq:
-                    n += 1
-                    if n & 15 == 0:
-                        if clock() > until:
-                            break
-                        yield_()
-            if resp_seq[0] != seq:
-                self._wait(lambda: resp_seq[0] == seq, deadline, function, total_limited)
+            # Once the kernel has been seen waking this thread on another CPU
+            # than the worker's (it prefers an idle one), it sleeps pinned to the
+            # worker's CPU for a while (two more system calls per sleep).
+            pin = cpu if self._pair and self._pin_sleep else -1
+            self._wait(lambda: resp_seq[0] == seq, deadline, function, total_limited, pin)
+            if self._pair and pin < 0 and _getcpu() != cpu:
+                self._pin_sleep = _PAIR_CALLS
+        if self._pin_sleep:
+            self._pin_sleep -= 1
+        if self._pin and not self._pair and ch.wcpu[0] != _getcpu() + 1:
+            # The worker answered from another CPU (the kernel likes to wake a
+            # process on an idle CPU, which is slow on a VM): pair for a while.
+            self._pair = _PAIR_CALLS
         if not seq & 1023:
-            ch.drain_bell()  # rings left over while spinning
+            ch.drain_bell()  # rings of answers that were there before we waited
         # Copy the answer out before looking at it: the worker may still write.
         body_len, kind, _, _ = HEADER.unpack_from(ch.mm, ch.off_resp)
         if kind == RESP_RESULT:
@@ -431,8 +483,15 @@ class SandboxRunner:
             raise self._violation(function, "an answer that changed while it was read")
         return kind, count, buf
 
-    def _wait(self, done: Any, deadline: float, function: str | None, total_limited: bool = False) -> None:
-        """Sleep on the doorbell (and the output pipe, and the worker's exit) until ``done()``."""
+    def _wait(self, done: Any, deadline: float, function: str | None, total_limited: bool = False,
+              cpu: int = -1) -> None:
+        """Sleep on the doorbell (and the output pipe, and the worker's exit) until ``done()``.
+
+        With ``cpu >= 0`` the thread is pinned to that CPU during each sleep
+        only: what follows a sleep (draining output, killing a worker and
+        sweeping its uid) runs with the thread's own affinity, so that it is
+        never stuck on one CPU with a runaway worker.
+        """
         ch = self._ch
         assert ch is not None
         while not done():
@@ -442,7 +501,13 @@ class SandboxRunner:
             ms = max(1, math.ceil(remaining * 1000))
             if ch.pidfd < 0:
                 ms = min(ms, 50)  # no pidfd: look at the process now and then
-            for fd, _ in ch.poller.poll(ms):
+            mask = _pin_thread(cpu) if cpu >= 0 else None
+            try:
+                events = ch.poller.poll(ms)
+            finally:
+                if mask is not None:
+                    _unpin_thread(mask)
+            for fd, _ in events:
                 if fd == ch.bell_r:
                     if not ch.drain_bell():
                         raise self._died(function)
@@ -642,6 +707,11 @@ class _Channel:
         self.req_seq = self.mv[OFF_REQ_SEQ:OFF_REQ_SEQ + 4].cast("I")
         self.resp_seq = self.mv[OFF_RESP_SEQ:OFF_RESP_SEQ + 4].cast("I")
         self.boot = self.mv[OFF_BOOT:OFF_BOOT + 4].cast("I")
+        # CPU hints, + 1 so that 0 means none: ours for the worker to follow, and the
+        # one the worker says it answered from (untrusted: only used for speed)
+        self.cpu = self.mv[OFF_CPU:OFF_CPU + 4].cast("I")
+        self.wcpu = self.mv[OFF_WCPU:OFF_WCPU + 4].cast("I")
+        self.hint = 0
         self.poller = select.poll()
         self.poller.register(self.bell_r, _POLLIN)
         self.poller.register(self.out_r, _POLLIN)
@@ -680,7 +750,7 @@ class _Channel:
             self.out_r = -1
 
     def close(self) -> None:
-        for v in (self.req_seq, self.resp_seq, self.boot, self.mv):
+        for v in (self.req_seq, self.resp_seq, self.boot, self.cpu, self.wcpu, self.mv):
             v.release()
         try:
             self.mm.close()

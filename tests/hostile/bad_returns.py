@@ -1,4 +1,8 @@
-"""Returns everything but a finite float vector of the right length."""
+"""Returns everything but a finite float vector of the right length.
+
+(Except ``bools``: a bool counts as 1.0 / 0.0, for yes/no functions; see
+test_bools_count_as_zero_and_one.)
+"""
 import numpy as np
 
 
