@@ -14,14 +14,22 @@ forward-dynamics evaluations per tick). Measured in the same process:
 (c) MuJoCo: the arm as MJCF, mj_inverse for the computed torque, mj_step
     with its RK4 integrator, in a Python loop (skipped if not installed),
 (d) Pinocchio: rnea for the computed torque, aba inside a Python RK4 loop
-    (skipped if not installed).
+    (skipped if not installed),
+(e) our hybrid engine: the compiled plant, the control law called from
+    Python every tick (what a student's controller gets, minus the sandbox).
 
-Plus: sweep throughput (a 1 000-run gain x payload grid through the fast
-path, one process and a 2-process pool), the sandbox's per-call overhead
+Plus: POST /api/simulations for the task through the real server
+(bench/api.py), sweep throughput for a 1 000-run gain x payload grid in one
+process and through the server's worker pool with 1 and 2 workers
+(bench/sweep.py), grading copies of the programming exercise's reference
+solution 2 at a time with the projection to a class of 200
+(bench/grading.py), the sandbox's per-call overhead
 (bench/sandbox_overhead.py, if present), the plain path's cost per
 forward-dynamics call for serial chains of 2..12 links, and the fast path's
 cost against the servo rate. Times are the best of several repetitions
-(the minimum is the least disturbed by other load on the machine).
+(the minimum is the least disturbed by other load on the machine); CPU
+times (``time.thread_time``) are given next to wall times because the
+machine may be shared.
 """
 
 from __future__ import annotations
@@ -34,7 +42,6 @@ import platform
 import subprocess
 import sys
 import time
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -182,40 +189,6 @@ def pinocchio_run():
     return qs
 
 
-# -- sweeps --------------------------------------------------------------------------------
-def _grid(n_runs: int) -> list[tuple[float, float]]:
-    kps = np.linspace(25.0, 400.0, 25)
-    payloads = np.linspace(0.0, 2.0, max(1, n_runs // 25))
-    return [(float(kp), float(mp)) for kp in kps for mp in payloads][:n_runs]
-
-
-def _sweep_chunk(points: list[tuple[float, float]]) -> float:
-    warm_up_three_link()
-    worst = 0.0
-    for kp, payload in points:
-        res = ours(simulate_fast, payload=payload, kp=kp)
-        worst = max(worst, float(np.abs(res.error[-1]).max()))
-    return worst
-
-
-def warm_up_three_link() -> None:
-    ours(simulate_fast)  # compile or load the three-link loop from the disk cache
-
-
-def sweep(n_runs: int, processes: int) -> float:
-    points = _grid(n_runs)
-    if processes == 1:
-        t0 = time.perf_counter()
-        _sweep_chunk(points)
-        return n_runs / (time.perf_counter() - t0)
-    chunks = [points[i::processes] for i in range(processes)]
-    with get_context("spawn").Pool(processes) as pool:
-        pool.map(_sweep_chunk, [[pt] for pt in points[:processes]])  # start and warm the workers
-        t0 = time.perf_counter()
-        pool.map(_sweep_chunk, chunks)
-        return n_runs / (time.perf_counter() - t0)
-
-
 def chain(n_links: int):
     from app.dynamics.serial_chain import SerialChain
 
@@ -235,7 +208,9 @@ def per_fd_call(model, calls: int) -> float:
 def main(argv: list[str] | None = None) -> str:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "bench" / "results.md"), help="markdown file to write")
-    ap.add_argument("--quick", action="store_true", help="fewer repetitions and a 200-run sweep")
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions, a 200-run sweep, 2 gradings")
+    ap.add_argument("--skip", nargs="*", default=[], choices=["api", "sweep", "grading", "sandbox", "chain", "rate"],
+                    help="sections to leave out")
     args = ap.parse_args(argv)
     rep = 3 if args.quick else 7
     lines: list[str] = []
@@ -261,8 +236,15 @@ def main(argv: list[str] | None = None) -> str:
     cpu = {"(a)": CPU_TIMES[id(f_fast)]}
     plain_s, plain_res = best_of(f_plain, max(1, rep // 3))
     cpu["(b)"] = CPU_TIMES[id(f_plain)]
+    from app.sim.fast.hybrid import simulate_hybrid
+
+    f_hyb = lambda: ours(simulate_hybrid)  # noqa: E731
+    ours(simulate_hybrid)
+    hyb_s, hyb_res = best_of(f_hyb, max(1, rep // 2))
+    cpu["(e)"] = CPU_TIMES[id(f_hyb)]
     rows = [("(a) ours, compiled (app.sim.fast)", fast_s, fast_res.q),
-            ("(b) ours, plain NumPy loop", plain_s, plain_res.q)]
+            ("(b) ours, plain NumPy loop", plain_s, plain_res.q),
+            ("(e) ours, hybrid: compiled plant, the law in Python (app.sim.fast.hybrid)", hyb_s, hyb_res.q)]
     notes = []
     try:
         import mujoco  # noqa: F401
@@ -305,21 +287,42 @@ def main(argv: list[str] | None = None) -> str:
         out(note)
     out()
 
+    # -- the server
+    if "api" not in args.skip:
+        from bench import api
+
+        out("## The server: POST /api/simulations for the task (bench/api.py)")
+        out()
+        api.main(["--requests", "15" if args.quick else "31"], out=out)
+        out()
+
     # -- sweeps
-    n_runs = 200 if args.quick else 1000
-    out(f"## Sweep throughput ({n_runs}-run kp x payload grid, the task above per run, fast path)")
-    out()
-    out("| processes | runs/s |")
-    out("|---:|---:|")
-    for procs in (1, 2):
-        out(f"| {procs} | {sweep(n_runs, procs):.0f} |")
-    out()
+    if "sweep" not in args.skip:
+        from bench import sweep
+
+        n_runs = 200 if args.quick else 1000
+        out(f"## Sweep throughput: {n_runs}-run kp x payload grid (bench/sweep.py)")
+        out()
+        sweep.main(["--runs", str(n_runs)], out=out)
+        out()
+
+    # -- grading
+    if "grading" not in args.skip:
+        from bench import grading
+
+        out("## Grading the programming exercise (bench/grading.py)")
+        out()
+        grading.main(["--submissions", "2" if args.quick else "6"], out=out)
+        out()
 
     # -- sandbox
-    out("## Sandbox per-call overhead")
-    out()
     script = ROOT / "bench" / "sandbox_overhead.py"
-    if script.exists():
+    if "sandbox" not in args.skip:
+        out("## Sandbox per-call overhead")
+        out()
+    if "sandbox" in args.skip:
+        pass
+    elif script.exists():
         try:
             proc = subprocess.run([sys.executable, str(script), "--calls", "2000"], capture_output=True, text=True,
                                   timeout=300, cwd=ROOT)
@@ -333,33 +336,36 @@ def main(argv: list[str] | None = None) -> str:
             out(f"bench/sandbox_overhead.py did not finish: {exc}")
     else:
         out("(placeholder: bench/sandbox_overhead.py not present)")
-    out()
+    if "sandbox" not in args.skip:
+        out()
 
     # -- cost vs joints (plain)
-    out("## Plain path: cost per forward-dynamics call vs number of joints (serial chain, RNEA-based)")
-    out()
-    out("| joints | per call [us] | est. 5 s @ 1 kHz closed loop [s] |")
-    out("|---:|---:|---:|")
-    for n in range(2, 13):
-        c = per_fd_call(chain(n), 50 if args.quick else 200)
-        out(f"| {n} | {c * 1e6:.0f} | {c * 4 * 5000:.1f} |")
-    three = per_fd_call(get_model("three_link_arm"), 2000)
-    out()
-    out(f"For comparison the closed-form three-link model: {three * 1e6:.1f} us per forward_dynamics call (plain).")
-    out()
+    if "chain" not in args.skip:
+        out("## Plain path: cost per forward-dynamics call vs number of joints (serial chain, RNEA-based)")
+        out()
+        out("| joints | per call [us] | est. 5 s @ 1 kHz closed loop [s] |")
+        out("|---:|---:|---:|")
+        for n in range(2, 13):
+            c = per_fd_call(chain(n), 50 if args.quick else 200)
+            out(f"| {n} | {c * 1e6:.0f} | {c * 4 * 5000:.1f} |")
+        three = per_fd_call(get_model("three_link_arm"), 2000)
+        out()
+        out(f"For comparison the closed-form three-link model: {three * 1e6:.1f} us per forward_dynamics call (plain).")
+        out()
 
     # -- cost vs servo rate (fast)
-    out("## Fast path: cost vs servo rate (the task, 5 s)")
-    out()
-    out("| servo rate [Hz] | ticks | wall [ms] | CPU [ms] | CPU per tick [us] |")
-    out("|---:|---:|---:|---:|---:|")
-    for rate in (250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0):
-        fn = lambda: ours(simulate_fast, rate=rate)  # noqa: E731
-        s, _ = best_of(fn, rep)
-        c = CPU_TIMES[id(fn)]
-        ticks = int(DURATION * rate)
-        out(f"| {rate:.0f} | {ticks} | {s * 1e3:.2f} | {c * 1e3:.2f} | {c / ticks * 1e6:.2f} |")
-    out()
+    if "rate" not in args.skip:
+        out("## Fast path: cost vs servo rate (the task, 5 s)")
+        out()
+        out("| servo rate [Hz] | ticks | wall [ms] | CPU [ms] | CPU per tick [us] |")
+        out("|---:|---:|---:|---:|---:|")
+        for rate in (250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0):
+            fn = lambda: ours(simulate_fast, rate=rate)  # noqa: E731
+            s, _ = best_of(fn, rep)
+            c = CPU_TIMES[id(fn)]
+            ticks = int(DURATION * rate)
+            out(f"| {rate:.0f} | {ticks} | {s * 1e3:.2f} | {c * 1e3:.2f} | {c / ticks * 1e6:.2f} |")
+        out()
     Path(args.out).write_text("\n".join(lines) + "\n")
     print(f"written to {args.out}")
     return "\n".join(lines)

@@ -249,8 +249,9 @@ def test_unknown_job_is_404(client):
 
 
 def test_simulation_time_limit(tmp_path):
+    # engine "plain": the reference loop takes seconds for this run (the compiled one ~10 ms, under any limit)
     with client_for(settings_for(tmp_path, run_time_limit_s=0.3)) as c:
-        r = c.post("/api/simulations", json=exercise(duration=3.0))
+        r = c.post("/api/simulations", json=exercise(duration=3.0, engine="plain"))
         assert r.status_code == 200
         body = r.json()
         assert body["status"] == "failed" and "time limit" in body["message"] and body["t"] == []
@@ -267,7 +268,8 @@ def test_health_answers_while_a_long_simulation_runs(tmp_path):
 
         def long_run() -> None:
             t0 = time.perf_counter()
-            long_result["body"] = http.post("/api/simulations", json=exercise(duration=8.0)).json()
+            # engine "plain": seconds of work on one worker (the compiled loop would finish at once)
+            long_result["body"] = http.post("/api/simulations", json=exercise(duration=8.0, engine="plain")).json()
             long_result["s"] = time.perf_counter() - t0
 
         thread = threading.Thread(target=long_run)
@@ -281,7 +283,7 @@ def test_health_answers_while_a_long_simulation_runs(tmp_path):
             time.sleep(0.1)
         # A short simulation on the second worker is not queued behind the long one.
         t0 = time.perf_counter()
-        assert http.post("/api/simulations", json=exercise(duration=0.2)).json()["status"] == "ok"
+        assert http.post("/api/simulations", json=exercise(duration=0.2, engine="plain")).json()["status"] == "ok"
         short = time.perf_counter() - t0
         assert thread.is_alive(), "the long run should still be running, or the test proves nothing"
         thread.join(60)

@@ -105,7 +105,7 @@ def test_finished_job_survives_a_restart(tmp_path):
 
 def test_job_interrupted_by_a_shutdown_is_resumed(tmp_path):
     settings = settings_for(tmp_path, workers=1)
-    slow = exercise(duration=1.0)  # ~0.4 s of work each
+    slow = exercise(duration=1.0, engine="plain")  # ~0.4 s of work each (the compiled loop: ~1 ms)
     with client_for(settings) as c:
         job_id = c.post("/api/sweeps", json={"base": slow, "grid": {"controller.params.kp": [50, 60, 70, 80, 90, 100]}}
                         ).json()["job_id"]
@@ -157,7 +157,7 @@ def test_job_left_running_by_a_crash_is_resumed(tmp_path):
 def test_killed_worker_fails_only_its_run(tmp_path):
     with client_for(settings_for(tmp_path)) as c:
         pool = c.app.state.services.pool
-        slow = exercise(duration=1.5)  # ~0.6 s each: time to find and kill the worker mid-run
+        slow = exercise(duration=1.5, engine="plain")  # ~0.6 s each: time to find and kill the worker mid-run
         job_id = c.post("/api/sweeps", json={"base": slow, "grid": {"controller.params.kp": [60, 70, 80, 90, 100, 110]}}
                         ).json()["job_id"]
         deadline = time.monotonic() + 30
@@ -181,7 +181,7 @@ def test_killed_worker_fails_only_its_run(tmp_path):
 
 def test_cancel(tmp_path):
     with client_for(settings_for(tmp_path, workers=1)) as c:
-        job_id = c.post("/api/sweeps", json={"base": exercise(duration=1.0),
+        job_id = c.post("/api/sweeps", json={"base": exercise(duration=1.0, engine="plain"),
                                              "grid": {"controller.params.kp": list(range(50, 70))}}).json()["job_id"]
         wait_job(c, job_id, until=("running",))
         r = c.delete(f"/api/jobs/{job_id}")
@@ -197,8 +197,11 @@ def test_cancel(tmp_path):
 
 def test_run_time_limit_in_a_sweep(tmp_path):
     with client_for(settings_for(tmp_path, run_time_limit_s=0.5)) as c:
-        variations = [{"duration": 0.1}, {"duration": 4.0}, {"duration": 0.1}]
-        job_id = c.post("/api/sweeps", json={"base": BASE, "variations": variations}).json()["job_id"]
+        # engine "plain": the 4 s run must outlast the limit (and a fresh worker's first compiled run
+        # would spend the limit loading numba)
+        variations = [{"duration": 0.1}, {"duration": 20.0}, {"duration": 0.1}]  # plain: ~0.2 ms per tick
+        job_id = c.post("/api/sweeps", json={"base": {**BASE, "engine": "plain"}, "variations": variations}
+                        ).json()["job_id"]
         status = wait_job(c, job_id)
         runs = c.get(f"/api/jobs/{job_id}/results").json()["runs"]
         assert [run["status"] for run in runs] == ["ok", "failed", "ok"]
@@ -207,7 +210,7 @@ def test_run_time_limit_in_a_sweep(tmp_path):
 
 def test_progress_estimate(tmp_path):
     with client_for(settings_for(tmp_path, workers=1)) as c:
-        job_id = c.post("/api/sweeps", json={"base": exercise(duration=0.5),
+        job_id = c.post("/api/sweeps", json={"base": exercise(duration=0.5, engine="plain"),
                                              "grid": {"controller.params.kp": [50, 60, 70, 80, 90]}}).json()["job_id"]
         deadline = time.monotonic() + 30
         while True:

@@ -230,3 +230,190 @@ def test_run_scenario_engines_agree():
     assert run_scenario(scipy_doc, engine="auto").ok  # auto falls back to the plain loop
     with pytest.raises(ValueError, match="engine"):
         run_scenario(sc, engine="turbo")
+
+
+def test_readiness_check_matches_the_compiled_signature():
+    """is_ready() looks the loop up by the argument types simulate_fast really passes."""
+    from app.sim.fast.engine import _signature, is_ready
+    from app.sim.fast.kernels import RUNNERS
+
+    arm = get_model("three_link_arm")
+    ctl = get_controller("computed_torque", arm, {}, dt=1e-3)
+    simulate_fast(arm, ctl, sine(3), [0.3, -0.5, 0.4], [0, 0, 0], 0.01, 1000.0)
+    assert _signature() in RUNNERS[2].overloads
+    assert is_ready(arm) and is_ready(arm, load=True)
+    assert not is_ready(get_model("serial_chain"), load=True)
+
+
+# -- the server: engine "auto" never waits for a compilation ------------------------------------
+
+def _api():
+    from test_api_support import client_for, exercise, settings_for
+
+    return client_for, exercise, settings_for
+
+
+def _series_close(a: dict, b: dict) -> None:
+    # the response rounds series to 6 significant digits (app.jobs.tasks.SIGNIFICANT_DIGITS)
+    for key in ("q", "qd", "tau"):
+        x, y = np.array(a[key], dtype=float), np.array(b[key], dtype=float)
+        assert x.shape == y.shape and np.allclose(x, y, rtol=2e-6, atol=1e-9), key
+
+
+def test_server_runs_plain_until_the_warm_up_has_finished(tmp_path, monkeypatch):
+    """A request arriving while the warm-up still runs is served by the plain loop, at once."""
+    import sys
+
+    from app.api.service import FastPathWarmer
+
+    client_for, exercise, settings_for = _api()
+    # a warm-up that never finishes: the server must neither wait for it at start nor per request
+    monkeypatch.setattr(FastPathWarmer, "command", [sys.executable, "-c", "import time; time.sleep(600)"])
+    with client_for(settings_for(tmp_path, workers=1)) as c:
+        warmer = c.app.state.services.warmer
+        plain = c.post("/api/simulations", json=exercise(duration=0.3)).json()
+        assert warmer.state == "warming" and not warmer.ready_models
+        assert plain["status"] == "ok" and plain["engine"] == "plain"
+        # asked for explicitly, the compiled loop runs anyway (loaded from numba's cache in the worker)
+        fast = c.post("/api/simulations", json=exercise(duration=0.3, engine="fast")).json()
+        assert fast["status"] == "ok" and fast["engine"] == "fast"
+        _series_close(fast, plain)
+        r = c.post("/api/simulations", json=exercise(duration=0.3, engine="fast", integrator="scipy"))
+        assert r.status_code == 422 and "engine" in r.text
+        proc = warmer._proc
+    assert warmer.state == "unavailable" and (proc is None or proc.poll() is not None)  # child killed on stop
+
+
+def test_server_uses_the_compiled_loop_once_warm(tmp_path, monkeypatch):
+    import sys
+    import time
+
+    from app.api.service import FastPathWarmer
+
+    client_for, exercise, settings_for = _api()
+    monkeypatch.setattr(FastPathWarmer, "command", [sys.executable, "-m", "app.sim.fast.warm", "three_link_arm"])
+    with client_for(settings_for(tmp_path, workers=1)) as c:
+        warmer = c.app.state.services.warmer
+        deadline = time.monotonic() + 900  # a cold cache compiles the loop first (seconds to minutes)
+        while warmer.state == "warming" and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert warmer.state == "ready" and warmer.ready_models == {"three_link_arm"}
+        fast = c.post("/api/simulations", json=exercise(duration=1.0)).json()
+        plain = c.post("/api/simulations", json=exercise(duration=1.0, engine="plain")).json()
+        assert fast["engine"] == "fast" and plain["engine"] == "plain"
+        _series_close(fast, plain)
+        assert set(fast["metrics"]) == set(plain["metrics"])
+        for key, val in plain["metrics"].items():  # full precision, computed from q, qd, tau at every tick
+            assert np.allclose(np.array(fast["metrics"][key], dtype=float), np.array(val, dtype=float),
+                               rtol=1e-9, atol=1e-12), key
+        # a law without a kernel runs in Python around the compiled plant
+        hyb = c.post("/api/simulations", json=exercise(duration=0.5, controller={"name": "slotine_li"})).json()
+        ref = c.post("/api/simulations", json=exercise(duration=0.5, controller={"name": "slotine_li"},
+                                                        engine="plain")).json()
+        assert hyb["status"] == "ok" and hyb["engine"] == "hybrid"
+        _series_close(hyb, ref)
+        # a model outside the warm set stays on the plain loop
+        chain = c.post("/api/simulations", json={
+            "model": {"name": "two_link_arm"}, "controller": {"name": "computed_torque"},
+            "trajectory": {"type": "setpoint", "q": [0.1, 0.2]}, "duration": 0.1}).json()
+        assert chain["status"] == "ok" and chain["engine"] == "plain"
+
+
+# -- compiled plant, Python controller (app.sim.fast.hybrid) ----------------------------------
+
+class PythonComputedTorque(ComputedTorque):
+    """A law the kernels do not know (a subclass), as a student's controller is: Python every tick."""
+
+    name = "python_computed_torque"
+
+
+@pytest.mark.parametrize("options", [
+    {},
+    {"substeps": 3, "computation_delay": True, "noise_std": (1e-4, 1e-3), "seed": 3,
+     "disturbance": StepDisturbance(torque=[1.0, 1.0, 1.0], start=0.25)},
+    {"disturbance": lambda t: np.array([np.cos(t), 0.0, t]), "substeps": 2},
+], ids=["plain-options", "combined", "callable-disturbance"])
+def test_hybrid_matches_the_plain_loop(options):
+    from app.sim.fast.hybrid import simulate_hybrid
+
+    arm = get_model("three_link_arm", {"payload_mass": 0.4})
+    ctl = PythonComputedTorque(arm.with_params(payload_mass=0.0), {"kp": 100.0, "kv": 20.0}, 1e-3)
+    assert not supports(arm, ctl, options)
+    args = (arm, ctl, sine(3), [0.35, -0.45, 0.4], [0, 0, 0], 0.4, 1000.0)
+    assert_same(simulate_hybrid(*args, **options), simulate(*args, **options))
+
+
+def test_hybrid_coulomb_divergence_and_domain_errors_match():
+    from app.sim.fast.hybrid import simulate_hybrid
+
+    block = get_model("mass_spring_block", EXAMPLE_10_2)  # slides, then sticks (Karnopp)
+    ol = get_controller("open_loop", block, {"torque": 0.0}, dt=1e-3)
+
+    class Hold(type(ol)):
+        name = "hold"
+
+    hold = parse_trajectory({"type": "setpoint", "q": [0.0]})
+    fast = simulate_hybrid(block, Hold(block, {"torque": 0.0}, 1e-3), hold, [1.2], [0.0], 4.0, 1000.0)
+    assert_same(fast, simulate(block, ol, hold, [1.2], [0.0], 4.0, 1000.0))
+    assert fast.qd[-1, 0] == 0.0
+
+    arm = get_model("two_link_arm")
+    big = PythonComputedTorque(arm, {"kp": 1e6, "kv": 0.0}, 1e-2)  # unstable at 100 Hz: diverges
+    a = simulate_hybrid(arm, big, sine(2), [0.3, -0.4], [0, 0], 5.0, 100.0)
+    assert_same(a, simulate(arm, big, sine(2), [0.3, -0.4], [0, 0], 5.0, 100.0), relative=True)
+    assert a.status == "diverged"
+
+    ex = get_model("exercise_10_1")  # theta >= 0: the plant leaves its domain
+    pd = get_controller("pd_gravity", ex, {"kp": 50.0}, dt=1e-3)
+
+    class PD(type(pd)):
+        name = "pd"
+
+    down = parse_trajectory({"type": "setpoint", "q": [-0.5]})
+    a = simulate_hybrid(ex, PD(ex, {"kp": 50.0}, 1e-3), down, [0.1], [0.0], 1.0, 1000.0)
+    assert_same(a, simulate(ex, pd, down, [0.1], [0.0], 1.0, 1000.0))
+    assert a.status == "domain_error"
+
+
+def test_run_scenario_auto_uses_the_hybrid_for_other_controllers():
+    from app.sim.scenario import resolve_engine
+
+    doc = {"model": {"name": "three_link_arm"}, "controller": {"name": "computed_torque"},
+           "trajectory": {"type": "setpoint", "q": [0.3, -0.5, 0.4]}, "initial_state": {"q": [0.1, -0.3, 0.6]},
+           "duration": 0.3, "servo_rate": 1000}
+    sc = Scenario.model_validate(doc)
+    run_scenario(sc, engine="fast")  # compiled (or loaded) in this process
+    built = sc.build()
+    ctl = PythonComputedTorque(built.estimate, {}, 1e-3)
+    assert resolve_engine(sc, ctl) == "hybrid"
+    assert resolve_engine(sc, ctl, engine="plain") == "plain"
+    assert_same(run_scenario(sc, controller=ctl), run_scenario(sc, controller=ctl, engine="plain"))
+    chain = Scenario.model_validate({**doc, "model": {"name": "serial_chain"},
+                                     "trajectory": {"type": "setpoint", "q": [0.0, 0.0]},
+                                     "initial_state": {}}) if get_model("serial_chain").n == 2 else None
+    if chain is not None:
+        assert resolve_engine(chain) == "plain"
+
+
+@pytest.mark.parametrize("law", ["slotine_li", "transpose_jacobian", "adaptive_computed_torque"])
+def test_hybrid_runs_the_registered_laws_without_kernels(law):
+    """The laws the kernels do not know, through run_scenario(engine="hybrid"), against the plain loop.
+
+    The adaptive law is itself sensitive to the last bit: the plain loop started 1e-16 rad away ends
+    1e-9 rad away after a second (its parameter update switches on a threshold). For it, the hybrid
+    engine must stay within that spread of the plain loop, which is all any implementation can do.
+    """
+    doc = {"model": {"name": "three_link_arm"}, "controller": {"name": law},
+           "trajectory": {"type": "sinusoid", "offset": [0.3, -0.5, 0.4], "amplitude": [0.5, 0.4, 0.3],
+                          "frequency": 0.5},
+           "initial_state": {"q": [0, 0, 0], "qd": [0, 0, 0]}, "duration": 1.0, "servo_rate": 1000}
+    sc = Scenario.model_validate(doc)
+    hybrid, plain = run_scenario(sc, engine="hybrid"), run_scenario(sc, engine="plain")
+    if law != "adaptive_computed_torque":
+        assert_same(hybrid, plain)
+        return
+    nudged = run_scenario(Scenario.model_validate({**doc, "initial_state": {"q": [0, 0, 1e-16], "qd": [0, 0, 0]}}),
+                          engine="plain")
+    spread = np.abs(nudged.q - plain.q).max()
+    assert hybrid.status == plain.status and len(hybrid.t) == len(plain.t)
+    assert np.abs(hybrid.q - plain.q).max() <= max(10 * spread, TOL)

@@ -127,6 +127,9 @@ class SimulationResponse(BaseModel):
     t_stop: Optional[float] = None
     servo_rate: float
     points: int = Field(description="samples in each series")
+    engine: Optional[Literal["fast", "hybrid", "plain"]] = Field(
+        None, description="which implementation ran: the compiled loop, the compiled plant around the Python "
+                          "controller, or the plain reference loop")
     model: Optional[ModelInfo] = None
     t: list[Optional[float]] = Field(default_factory=list)
     q: Series = Field(default_factory=list)

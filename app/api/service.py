@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
+import subprocess
+import sys
+import threading
+import time
 from typing import Any, Optional
 
 from sqlalchemy.engine import make_url
@@ -17,7 +22,7 @@ from app.jobs.tasks import SIMULATION_TASK, SWEEP_RUN_TASK
 from app.settings import Settings
 from app.store import Store
 
-__all__ = ["Services", "DEFAULT_POINTS"]
+__all__ = ["Services", "DEFAULT_POINTS", "FastPathWarmer"]
 
 log = logging.getLogger("app.api")
 
@@ -27,6 +32,91 @@ DEFAULT_POINTS = 400
 
 def _ticks(scenario: Any) -> float:
     return scenario.duration * scenario.servo_rate * scenario.substeps
+
+
+class FastPathWarmer:
+    """Prepares the compiled loop (app.sim.fast) in the background, without delaying start-up or any request.
+
+    :meth:`start` returns at once; a thread then (1) checks in a child
+    process (``python -m app.sim.fast.warm --check``) which models' loops load
+    from numba's disk cache without compiling; (2) if some do not, runs
+    ``python -m app.sim.fast.warm`` in a child process at low priority, which
+    compiles them into the cache (seconds to minutes per model, depending on
+    the load), and checks again; (3) has every pool worker load the ready
+    ones (a pool task queued after any waiting requests). Until then
+    :attr:`ready_models` is empty and requests run on the plain loop: a
+    request never waits for a compilation.
+    """
+
+    #: The child processes' command; ``--check`` is appended for step (2).
+    command: list[str] = [sys.executable, "-m", "app.sim.fast.warm", "--nice", "10"]
+    #: Longest a step may take before the fast path is given up for this server's life [s].
+    timeout_s: float = 1800.0
+
+    def __init__(self, pool: Any | None = None, workers: int = 1):
+        self.pool = pool
+        self.workers = workers
+        self.ready_models: frozenset[str] = frozenset()
+        self.state = "idle"  # idle -> warming -> ready | unavailable
+        self.seconds: float | None = None
+        self._proc: subprocess.Popen[str] | None = None
+        self._stopping = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        self.state = "warming"
+        self._thread = threading.Thread(target=self._run, name="fast-path-warm-up", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stopping.set()
+        proc = self._proc
+        if proc is not None and proc.poll() is None:
+            proc.kill()  # our own child; it only writes numba's cache (atomic file replaces)
+        if self._thread is not None:
+            self._thread.join(5.0)
+
+    def _child(self, extra: list[str]) -> Any:
+        self._proc = proc = subprocess.Popen([*self.command, *extra], stdout=subprocess.PIPE,
+                                             stderr=subprocess.PIPE, text=True)
+        try:
+            out, err = proc.communicate(timeout=self.timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            raise RuntimeError(f"{' '.join(self.command)} took more than {self.timeout_s:g} s") from None
+        finally:
+            self._proc = None
+        if proc.returncode != 0:
+            raise RuntimeError(f"exit status {proc.returncode}: {err.strip()[-500:]}")
+        return json.loads(out.strip().splitlines()[-1])
+
+    def _run(self) -> None:
+        start = time.perf_counter()
+        try:
+            found = self._child(["--check"])  # usually everything is in the cache already
+            if not all(found.values()) and not self._stopping.is_set():
+                self._child([])
+                found = self._child(["--check"])
+            if self._stopping.is_set():
+                return
+            ready = sorted(name for name, ok in found.items() if ok)
+            import app.sim.fast  # noqa: F401  (numba, here rather than on the event loop later)
+
+            if self.pool is not None and ready and not self._stopping.is_set():
+                futs = [self.pool.submit("app.sim.fast.engine:preload_task", {"models": ready}, priority=5)
+                        for _ in range(self.workers)]
+                for fut in futs:
+                    fut.result(timeout=self.timeout_s)
+        except Exception as exc:  # the plain loop keeps serving; say why the fast one is off
+            if not self._stopping.is_set():
+                log.warning("fast path unavailable, simulations use the plain loop: %s", exc)
+            self.state = "unavailable"
+            return
+        self.seconds = time.perf_counter() - start
+        self.ready_models = frozenset(ready)
+        self.state = "ready" if ready else "unavailable"
+        log.info("fast path ready for %s after %.1f s", ", ".join(ready) or "no model", self.seconds)
 
 
 class Services:
@@ -43,6 +133,7 @@ class Services:
         self.store: Store | None = None
         self.pool: LocalProcessPool | None = None
         self.executor: LocalJobExecutor | None = None
+        self.warmer: FastPathWarmer | None = None
 
     # -- life cycle ------------------------------------------------------------
     def start(self) -> None:
@@ -54,8 +145,12 @@ class Services:
         self.executor.start()
         if s.resume_jobs:
             self.executor.resume()
+        self.warmer = FastPathWarmer(self.pool, s.workers)
+        self.warmer.start()
 
     def stop(self) -> None:
+        if self.warmer is not None:
+            self.warmer.stop()
         if self.executor is not None:
             self.executor.shutdown()
         if self.pool is not None:
@@ -93,14 +188,18 @@ class Services:
             where = ("body", "points") if req.points is not None else ("query", "points")
             raise ApiError(422, [(where, f"at most {self.settings.max_points} points are allowed, got {points}")])
         self._check_limits(req, ("body",))
+        engine = self._engine(req)
         doc = req.model_dump(mode="json", exclude={"points"}, exclude_unset=True)
+        doc["engine"] = engine  # resolved here, so that the response can say which one ran
         try:
             fut = pool.submit(SIMULATION_TASK, {"scenario": doc, "points": points},
                               timeout=self.settings.run_time_limit_s, priority=0)
         except PoolClosed:
             raise ApiError(503, [((), "the server is shutting down")], "unavailable") from None
         try:
-            return await asyncio.wrap_future(fut)
+            body = await asyncio.wrap_future(fut)
+            body["engine"] = engine
+            return body
         except asyncio.CancelledError:
             pool.cancel(fut)  # the client went away: free the worker
             raise
@@ -114,7 +213,34 @@ class Services:
         except PoolClosed:
             raise ApiError(503, [((), "the server is shutting down")], "unavailable") from None
         return {"status": "failed", "message": message, "t_stop": None, "servo_rate": req.servo_rate,
-                "points": 0}
+                "points": 0, "engine": engine}
+
+    def _engine(self, req: SimulationRequest) -> str:
+        """``"fast"``, ``"hybrid"`` or ``"plain"`` for this request.
+
+        "auto" uses a compiled engine only once the warm-up has finished for
+        the model: the compiled loop if it knows the law, else the compiled
+        plant around the Python law; until then the plain loop.
+        """
+        if req.engine == "plain":
+            return "plain"
+        from app.sim.scenario import fast_path_supports, hybrid_supports
+
+        built = req.build()
+        if req.engine in ("fast", "hybrid"):
+            ok = fast_path_supports(req, built) if req.engine == "fast" else hybrid_supports(req, built)
+            if not ok:
+                what = f"controller {req.controller.name!r} and " if req.engine == "fast" else ""
+                raise ApiError(422, [(("body", "engine"),
+                                      f"engine {req.engine!r} does not support model {req.model.name!r} with "
+                                      f"{what}integrator {req.integrator!r}; allowed here: 'auto' or 'plain'")])
+            return req.engine
+        warm = self.warmer.ready_models if self.warmer is not None else frozenset()
+        if req.model.name not in warm:
+            return "plain"
+        if fast_path_supports(req, built):
+            return "fast"
+        return "hybrid" if hybrid_supports(req, built) else "plain"
 
     # -- sweeps and jobs -----------------------------------------------------------
     def create_sweep(self, req: SweepRequest) -> dict[str, Any]:

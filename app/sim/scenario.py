@@ -32,7 +32,11 @@ from app.sim.simulator import SimResult, simulate
 from app.sim.trajectories import TrajectorySpec
 
 __all__ = ["Scenario", "ModelSpec", "EstimateSpec", "ControllerSpec", "InitialState", "NoiseSpec",
-           "BuiltScenario", "run_scenario", "MAX_TICKS"]
+           "BuiltScenario", "run_scenario", "resolve_engine", "fast_path_supports", "hybrid_supports", "MAX_TICKS",
+           "Engine"]
+
+#: Which implementation runs a scenario (the results agree to 1e-12, tests/test_fast_path.py).
+Engine = Literal["auto", "fast", "hybrid", "plain"]
 
 #: Upper bound on duration x servo_rate x substeps, so one request cannot hog a worker.
 MAX_TICKS = 200_000
@@ -149,6 +153,11 @@ class Scenario(_Spec):
     noise: Optional[NoiseSpec] = Field(None, description="sensor noise")
     stick_velocity: float = Field(1e-3, gt=0, le=1.0, allow_inf_nan=False,
                                   description="Karnopp stick band for Coulomb friction [rad/s or m/s]")
+    engine: Engine = Field("auto", description="implementation: 'plain' = the reference NumPy loop, 'fast' = the "
+                                               "compiled loop (built-in models and laws only), 'hybrid' = the "
+                                               "compiled plant around the Python controller (built-in models, "
+                                               "any law); all agree to 1e-12. 'auto' = fast, else hybrid, when "
+                                               "already compiled, else plain")
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":
@@ -202,8 +211,87 @@ class BuiltScenario:
     qd0: np.ndarray
 
 
+def _options(scenario: Scenario) -> dict[str, Any]:
+    noise = None
+    seed = 0
+    if scenario.noise is not None:
+        noise = (scenario.noise.q_std, scenario.noise.qd_std)
+        seed = scenario.noise.seed
+    return dict(substeps=scenario.substeps, integrator=scenario.integrator,
+                computation_delay=scenario.computation_delay, disturbance=scenario.disturbance,
+                noise_std=noise, seed=seed, stick_velocity=scenario.stick_velocity)
+
+
+def fast_path_supports(scenario: Scenario, built: "BuiltScenario | None" = None,
+                       controller: Controller | None = None) -> bool:
+    """Whether the compiled loop can run this scenario (False if numba is not installed)."""
+    try:
+        from app.sim.fast import supports
+    except ImportError:
+        return False
+    built = built if built is not None else scenario.build()
+    ctl = controller if controller is not None else built.controller
+    return supports(built.plant, ctl, _options(scenario))
+
+
+def hybrid_supports(scenario: Scenario, built: "BuiltScenario | None" = None) -> bool:
+    """Whether the compiled plant (engine "hybrid") can run this scenario with any controller."""
+    try:
+        from app.sim.fast.hybrid import supports_plant
+    except ImportError:
+        return False
+    built = built if built is not None else scenario.build()
+    return supports_plant(built.plant, _options(scenario))
+
+
+def resolve_engine(scenario: Scenario, controller: Controller | None = None, engine: Engine | None = None,
+                   built: "BuiltScenario | None" = None) -> Literal["fast", "hybrid", "plain"]:
+    """The engine :func:`run_scenario` will use: ``"fast"``, ``"hybrid"`` or ``"plain"``.
+
+    ``engine`` (default: the scenario's ``engine`` field) ``"auto"`` means the
+    compiled loop when it supports the run *and* is compiled already, in this
+    process or in numba's disk cache (:func:`app.sim.fast.is_ready`); for a
+    controller the compiled loop does not know (a student's, a subclass) on a
+    plant it does, the compiled plant with the Python controller
+    (``"hybrid"``, :func:`app.sim.fast.hybrid.simulate_hybrid`); else the
+    plain loop. "auto" never waits for a compilation.
+
+    Raises
+    ------
+    ValueError
+        For an unknown engine, or ``"fast"`` on a run the compiled loop does not support.
+    """
+    engine = scenario.engine if engine is None else engine
+    if engine not in ("auto", "fast", "hybrid", "plain"):
+        raise ValueError(f"engine must be 'auto', 'fast', 'hybrid' or 'plain', got {engine!r}")
+    if engine == "plain":
+        return "plain"
+    built = built if built is not None else scenario.build()
+    ctl = controller if controller is not None else built.controller
+    if engine == "hybrid":
+        if not hybrid_supports(scenario, built):
+            raise ValueError(f"engine='hybrid' does not support model {scenario.model.name!r} with integrator "
+                             f"{scenario.integrator!r}; use 'auto' or 'plain'")
+        return "hybrid"
+    if not fast_path_supports(scenario, built, ctl):
+        if engine == "fast":
+            raise ValueError(f"engine='fast' does not support model {scenario.model.name!r} with controller "
+                             f"{type(ctl).__name__} and integrator {scenario.integrator!r}; use 'auto' or 'plain'")
+        if hybrid_supports(scenario, built):
+            from app.sim.fast import is_ready
+
+            if is_ready(built.plant, load=True):
+                return "hybrid"
+        return "plain"
+    if engine == "fast":
+        return "fast"
+    from app.sim.fast import is_ready
+
+    return "fast" if is_ready(built.plant, load=True) else "plain"
+
+
 def run_scenario(scenario: Scenario, controller: Controller | None = None,
-                 engine: Literal["auto", "fast", "plain"] = "plain") -> SimResult:
+                 engine: Engine | None = None) -> SimResult:
     """Simulate a validated scenario.
 
     Parameters
@@ -213,37 +301,24 @@ def run_scenario(scenario: Scenario, controller: Controller | None = None,
         passes a sandboxed student controller here); it must be built for the
         same servo period.
     engine
+        Overrides the scenario's ``engine`` field (default ``"auto"``):
         ``"plain"``: the reference NumPy loop (:func:`app.sim.simulator.simulate`);
         ``"fast"``: the compiled loop (:func:`app.sim.fast.simulate_fast`, same
-        result to ~1e-14), an error if it does not support this run;
-        ``"auto"``: fast when supported, else plain. The default stays
-        ``"plain"`` until the server warms the compiled kernels at start-up:
-        a cold numba compile costs tens of seconds per model.
+        result to 1e-12), compiling it first if needed (tens of seconds), an
+        error if it does not support this run; ``"hybrid"``: the compiled
+        plant with the Python controller
+        (:func:`app.sim.fast.hybrid.simulate_hybrid`), likewise; ``"auto"``: fast when supported
+        and already compiled, the compiled plant with a Python controller for
+        other controllers (see :func:`resolve_engine`), else plain.
     """
-    if engine not in ("auto", "fast", "plain"):
-        raise ValueError(f"engine must be 'auto', 'fast' or 'plain', got {engine!r}")
     built = scenario.build()
-    noise = None
-    seed = 0
-    if scenario.noise is not None:
-        noise = (scenario.noise.q_std, scenario.noise.qd_std)
-        seed = scenario.noise.seed
     ctl = controller if controller is not None else built.controller
-    options = dict(substeps=scenario.substeps, integrator=scenario.integrator,
-                   computation_delay=scenario.computation_delay, disturbance=scenario.disturbance,
-                   noise_std=noise, seed=seed, stick_velocity=scenario.stick_velocity)
-    run = simulate
-    if engine != "plain":
-        try:
-            from app.sim.fast import simulate_fast, supports
-        except ImportError:  # numba missing: only the plain loop is available
-            if engine == "fast":
-                raise
-        else:
-            if supports(built.plant, ctl, options):
-                run = simulate_fast
-            elif engine == "fast":
-                raise ValueError(f"engine='fast' does not support model {scenario.model.name!r} with controller "
-                                 f"{type(ctl).__name__} and integrator {scenario.integrator!r}; use 'auto' or 'plain'")
+    chosen = resolve_engine(scenario, ctl, engine, built)
+    if chosen == "fast":
+        from app.sim.fast import simulate_fast as run
+    elif chosen == "hybrid":
+        from app.sim.fast.hybrid import simulate_hybrid as run
+    else:
+        run = simulate
     return run(built.plant, ctl, scenario.trajectory, built.q0, built.qd0, scenario.duration,
-               scenario.servo_rate, **options)
+               scenario.servo_rate, **_options(scenario))

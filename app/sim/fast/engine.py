@@ -11,6 +11,7 @@ evaluation through the plain model or controller, so they read the same.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any, Iterable, Mapping
 
 import numpy as np
@@ -24,7 +25,8 @@ from app.sim.fast.kernels import RUNNERS
 from app.sim.fast.models import MODEL_CODES, model_code, pack_model
 from app.sim.simulator import SimResult, _acceleration
 
-__all__ = ["FastPathUnsupported", "supports", "simulate_fast", "warm_up", "WARM_UP_MODELS"]
+__all__ = ["FastPathUnsupported", "supports", "simulate_fast", "warm_up", "WARM_UP_MODELS", "is_ready",
+           "preload"]
 
 _SIMULATE_OPTIONS = {"substeps", "integrator", "computation_delay", "disturbance", "noise_std", "seed",
                      "stick_velocity", "max_state"}
@@ -51,6 +53,74 @@ def supports(plant: Model, controller: Controller, options: Mapping[str, Any] | 
     estimate = getattr(controller, "model", None)
     # the compiled loops are specialised per model class, the estimate's included
     return type(estimate) is type(plant) and controller.n == plant.n
+
+
+@lru_cache(maxsize=1)
+def _signature() -> tuple:
+    """The numba argument types every compiled loop is called with (the same for every model).
+
+    Mirrors the call in :func:`simulate_fast`: float64 C arrays of fixed rank, Python bools,
+    ints and floats, the arguments after the fifth gathered into numba's star-args tuple;
+    ``tests/test_fast_path.py`` checks it against the compiled signature.
+    """
+    from numba import typeof, types
+
+    f1, f2, f3, f4 = np.zeros(1), np.zeros((1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1, 1, 1))
+    values = (f1, f1, f1, f1, True, 0, f2, f1, f1, f1, f1, 0.0, 1, True, f2, f2, f2, True, f3, f1, f1, True, f4,
+              0.0, 0.0, f2, f2, f2, f2, f3, np.zeros(1, dtype=np.int64), f2)
+    head = tuple(typeof(v) for v in values[:5])  # the loops' named arguments, then *args as one tuple
+    return head + (types.Tuple([typeof(v) for v in values[5:]]),)
+
+
+def is_ready(plant: Model, load: bool = False) -> bool:
+    """Whether the compiled loop for ``plant``'s model is ready in this process, without compiling.
+
+    Ready means already compiled or loaded here; with ``load`` also a loop that
+    numba's disk cache holds, which is then loaded (well under a second).
+    Never starts a compilation (tens of seconds), so ``engine="auto"`` can
+    ask it on a request's path.
+    """
+    code = model_code(plant)
+    if code is None:
+        return False
+    disp = RUNNERS[code]
+    sig = _signature()
+    if sig in disp.overloads:
+        return True
+    if not load:
+        return False
+    try:  # numba's own cache lookup (Dispatcher.compile), minus the compile on a miss
+        from numba.core.compiler_lock import global_compiler_lock
+
+        with global_compiler_lock:
+            if sig in disp.overloads:
+                return True
+            cres = disp._cache.load_overload(sig, disp.targetctx)
+            if cres is None:
+                return False
+            if not cres.objectmode:
+                disp.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+            disp.add_overload(cres)
+            return True
+    except Exception:  # another numba version's internals: report "not ready", the plain loop runs
+        return False
+
+
+def preload(models: Iterable[str] | None = None) -> dict[str, bool]:
+    """Load the disk-cached loops of ``models`` (default :data:`WARM_UP_MODELS`) into this process.
+
+    Never compiles; returns which models are ready. A worker process calls it
+    (as a pool task) once the server's warm-up has filled the cache.
+    """
+    from app.dynamics import MODELS
+
+    names = list(WARM_UP_MODELS if models is None else models)
+    return {name: is_ready(MODELS.get(name)(), load=True) for name in names}
+
+
+def preload_task(payload: Any = None) -> dict[str, bool]:
+    """:func:`preload` as a worker-pool task: ``{"models": [...]}`` or None."""
+    return preload((payload or {}).get("models"))
 
 
 def _disturbance_samples(dist: Any, times: np.ndarray, n: int) -> np.ndarray:

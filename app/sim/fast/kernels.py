@@ -35,6 +35,13 @@ and ``errstate`` rows hold (q, qd, tau + tau_d) of the failing evaluation
 (the torque for status 2, the state for status 5).
 
 Nothing here allocates on the hot path: callers own the scratch arrays.
+The kernels the loop calls each tick are compiled without numba's reference
+counting (``_nrt=False``; they allocate nothing, so they need none) and are
+ordinary calls rather than ``inline="always"``: numba increfs and decrefs
+every array argument of a function it compiles with reference counting, and
+those atomic operations took half of the loop's time (measured with perf).
+For the same reason the loop passes 1-D scratch rows instead of views
+(``qdes[k]``, ``K[0]``) and Karnopp's work arrays are allocated once.
 Departures from the NumPy reference are in the small solves and
 matrix-vector products (LDL^T / elimination here, LAPACK/BLAS there), a few
 ulps per evaluation.
@@ -69,7 +76,7 @@ def sign(x: float) -> float:
     return x  # 0.0, -0.0 or NaN, as np.sign
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def terms(code, p, q, qd, M, V, G, S):
     """Fill M, V, G, S of eq. 10.12 for model ``code``; 1 if outside the domain of M, else 0.
 
@@ -184,7 +191,7 @@ def terms(code, p, q, qd, M, V, G, S):
     return 0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def lu_solve(A, b, out, W):
     """Solve A x = b by Gaussian elimination with partial pivoting (what LAPACK's gesv does).
 
@@ -219,7 +226,7 @@ def lu_solve(A, b, out, W):
         out[i] = acc / W[i, i]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def solve_mass(M, rhs, out, W):
     """M^-1 rhs with the checks of Model.solve_mass; returns ERR_SINGULAR or 0."""
     n = rhs.shape[0]
@@ -282,7 +289,7 @@ def solve_mass(M, rhs, out, W):
 
 
 @njit(cache=True, error_model="numpy")
-def karnopp(M, S, c, qd, applied, sv, f, stuck):
+def karnopp(M, S, c, qd, applied, sv, f, stuck, KI, KA, KV):
     """Karnopp stick-slip friction (app.sim.simulator.karnopp_friction) into ``f``; marks ``stuck``.
 
     M and S must already hold the terms at (q, qd). Returns True if any joint is stuck.
@@ -297,8 +304,8 @@ def karnopp(M, S, c, qd, applied, sv, f, stuck):
     if nband == 0:
         return False
     for _ in range(nband):
-        free = np.empty(n, dtype=np.int64)
-        held = np.empty(n, dtype=np.int64)
+        free = KI[0]
+        held = KI[1]
         nf = 0
         ns = 0
         for i in range(n):
@@ -308,16 +315,16 @@ def karnopp(M, S, c, qd, applied, sv, f, stuck):
             else:
                 free[nf] = i
                 nf += 1
-        hold = np.empty(ns)
+        hold = KV[0]
         if nf > 0:
-            A = np.empty((nf, nf))
-            r = np.empty(nf)
+            A = KA[:nf, :nf]
+            r = KV[1, :nf]
             for a in range(nf):
                 r[a] = applied[free[a]] - f[free[a]]
                 for b in range(nf):
                     A[a, b] = M[free[a], free[b]]
-            qdd_free = np.empty(nf)
-            lu_solve(A, r, qdd_free, np.empty((nf, nf + 1)))
+            qdd_free = KV[2, :nf]
+            lu_solve(A, r, qdd_free, KA[:nf, n:n + nf + 1])
             for a in range(ns):
                 acc = 0.0
                 for b in range(nf):
@@ -353,8 +360,8 @@ def karnopp(M, S, c, qd, applied, sv, f, stuck):
     return any_stuck
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def acceleration(code, p, c, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, f, stuck, W, out):
+@njit(cache=True, error_model="numpy", _nrt=False)
+def acceleration(code, p, c, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, f, stuck, KI, KA, KV, W, out):
     """qdd of the true plant with Karnopp friction (simulator._acceleration); returns an error code.
 
     ``taud`` is tau + tau_d. On return ``applied`` holds tau + tau_d - V - G.
@@ -364,7 +371,7 @@ def acceleration(code, p, c, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, 
     for i in range(n):
         applied[i] = taud[i] - V[i] - G[i]
     if has_coulomb:
-        karnopp(M, S, c, qd, applied, sv, f, stuck)
+        karnopp(M, S, c, qd, applied, sv, f, stuck, KI, KA, KV)
     else:
         for i in range(n):
             f[i] = S[i]  # + 0 * sgn(qd): c = 0 on every joint
@@ -376,14 +383,14 @@ def acceleration(code, p, c, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, 
 
 
 # -- control laws ------------------------------------------------------------
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _friction(ec, qd, S, out):
     """F-hat = smooth + c sgn(qd) (Model.friction), S already evaluated."""
     for i in range(qd.shape[0]):
         out[i] = S[i] + ec[i] * sign(qd[i])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _update_held(ecode, ep, q, qd, M, V, G, S, Mh, Bh, Ch, Gh, unit):
     """Dual rate: recompute M, B, C, G (configuration_space_terms) at q; returns the domain flag."""
     n = q.shape[0]
@@ -413,7 +420,7 @@ def _update_held(ecode, ep, q, qd, M, V, G, S, Mh, Bh, Ch, Gh, unit):
     return bad
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, Mh, Bh, Ch, Gh,
             M, V, G, S, w1, w2, w3, tau, sig):
     """One servo tick of law ``code``: fills ``tau`` and ``sig`` (3 x n); 1 on a domain error, else 0.
@@ -421,7 +428,6 @@ def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, 
     ``ist`` (int64[4]) holds the dual-rate tick counters, ``integ`` the PID integrator.
     """
     n = q.shape[0]
-    kp, kv = K[0], K[1]
     if code == 0 or code == 1 or code == 2:
         # Partitioned / computed torque: tau = alpha tau' + beta (eqs. 10.13-10.15).
         if code == 2 and ist[0] >= ist[2]:
@@ -431,7 +437,7 @@ def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, 
             ist[1] += 1
             ist[2] = math.ceil(ist[1] * fl[F_RATIO] - 1e-6)
         for i in range(n):
-            w1[i] = qdd_d[i] + kv[i] * (qd_d[i] - qd[i]) + kp[i] * (q_d[i] - q[i])  # tau', eq. 10.15
+            w1[i] = qdd_d[i] + K[1, i] * (qd_d[i] - qd[i]) + K[0, i] * (q_d[i] - q[i])  # tau', eq. 10.15
         bad = terms(ecode, ep, q, qd, M, V, G, S)
         if code == 0:
             if bad:
@@ -482,21 +488,20 @@ def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, 
         return 0
     if code == 3 or code == 4:
         # Individual-joint PID, optional G-hat (eqs. 10.26-10.28), with the anti-windup of PID.compute.
-        ki, ilim, tlim = K[2], K[3], K[4]
         if code == 4:
             terms(ecode, ep, q, qd, M, V, G, S)
         any_wind = False
         for i in range(n):
             e = q_d[i] - q[i]
-            pd = kv[i] * (qd_d[i] - qd[i]) + kp[i] * e + (qdd_d[i] if fl[F_USE_QDD] else 0.0)
+            pd = K[1, i] * (qd_d[i] - qd[i]) + K[0, i] * e + (qdd_d[i] if fl[F_USE_QDD] else 0.0)
             beta = G[i] if code == 4 else 0.0
             integral = integ[i] + e * fl[F_DT]
             if fl[F_HAS_ILIM]:
-                integral = min(max(integral, -ilim[i]), ilim[i])
-            tau_p = pd + ki[i] * integral
+                integral = min(max(integral, -K[3, i]), K[3, i])
+            tau_p = pd + K[2, i] * integral
             if fl[F_HAS_TLIM]:
                 tt = tau_p + beta
-                if abs(tt) > tlim[i] and sign(e) == sign(tt):
+                if abs(tt) > K[4, i] and sign(e) == sign(tt):
                     any_wind = True
                     w1[i] = 1.0
                 else:
@@ -509,20 +514,20 @@ def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, 
             for i in range(n):
                 if w1[i] == 1.0:
                     w3[i] = integ[i]
-                    sig[0, i] = w2[i] + ki[i] * w3[i]
+                    sig[0, i] = w2[i] + K[2, i] * w3[i]
         for i in range(n):
             integ[i] = w3[i]
             sig[2, i] = w3[i]
             tt = sig[0, i] + sig[1, i]
             if fl[F_HAS_TLIM]:
-                tt = min(max(tt, -tlim[i]), tlim[i])
+                tt = min(max(tt, -K[4, i]), K[4, i])
             tau[i] = tt
         return 0
     if code == 5:
         # PD + gravity regulator (eq. 10.45); K[1] holds kd.
         terms(ecode, ep, q, qd, M, V, G, S)
         for i in range(n):
-            sig[0, i] = kp[i] * (q_d[i] - q[i]) - kv[i] * qd[i]
+            sig[0, i] = K[0, i] * (q_d[i] - q[i]) - K[1, i] * qd[i]
             sig[1, i] = G[i]
             tau[i] = sig[0, i] + G[i]
         return 0
@@ -536,7 +541,7 @@ def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, 
             for j in range(n):
                 acc += M[i, j] * qdd_d[j]
             sig[1, i] = acc + (V[i] + G[i] + w2[i])
-            sig[0, i] = kv[i] * (qd_d[i] - qd[i]) + kp[i] * (q_d[i] - q[i])
+            sig[0, i] = K[1, i] * (qd_d[i] - qd[i]) + K[0, i] * (q_d[i] - q[i])
             tau[i] = sig[1, i] + sig[0, i]
         return 0
     if code == 7 or code == 8:
@@ -544,16 +549,16 @@ def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, 
         if terms(ecode, ep, q, qd, M, V, G, S):
             return 1
         for i in range(n):
-            w1[i] = kv[i] * qd[i]
+            w1[i] = K[1, i] * qd[i]
         for i in range(n):
             sig[1, i] = G[i]
             if code == 7:
                 acc = 0.0
                 for j in range(n):
                     acc += M[i, j] * w1[j]
-                sig[0, i] = kp[i] * (q_d[i] - q[i]) - acc
+                sig[0, i] = K[0, i] * (q_d[i] - q[i]) - acc
             else:
-                sig[0, i] = kp[i] * (q_d[i] - q[i]) - w1[i]
+                sig[0, i] = K[0, i] * (q_d[i] - q[i]) - w1[i]
         for i in range(n):
             if code == 7:
                 tau[i] = sig[0, i] + G[i]
@@ -566,7 +571,7 @@ def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, 
     if code == 9:
         # Exercise 10.15: PD without a model.
         for i in range(n):
-            sig[0, i] = kp[i] * (q_d[i] - q[i]) - kv[i] * qd[i]
+            sig[0, i] = K[0, i] * (q_d[i] - q[i]) - K[1, i] * qd[i]
             sig[1, i] = 0.0
             tau[i] = sig[0, i]
         return 0
@@ -579,7 +584,7 @@ def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, 
 
 
 # -- the loop ----------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def _keep(errstate, q, qd, taud):
     """Remember the arguments of a failing acceleration, for the error message."""
     for i in range(q.shape[0]):
@@ -587,7 +592,7 @@ def _keep(errstate, q, qd, taud):
 
 
 @njit(cache=True, error_model="numpy")
-def _settle(code, p, c, q, qd, v_before, taud, sv, M, V, G, S, applied, f, stuck):
+def _settle(code, p, c, q, qd, v_before, taud, sv, M, V, G, S, applied, f, stuck, KI, KA, KV):
     """Zero the velocity of Coulomb joints that reversed or are held by stiction (simulator._settle)."""
     n = q.shape[0]
     inband = False
@@ -600,7 +605,7 @@ def _settle(code, p, c, q, qd, v_before, taud, sv, M, V, G, S, applied, f, stuck
         terms(code, p, q, qd, M, V, G, S)
         for i in range(n):
             applied[i] = taud[i] - V[i] - G[i]
-        karnopp(M, S, c, qd, applied, sv, f, stuck)
+        karnopp(M, S, c, qd, applied, sv, f, stuck, KI, KA, KV)
         for i in range(n):
             if stuck[i]:
                 qd[i] = 0.0
@@ -618,6 +623,7 @@ def run_loop(mcode, mp, mc, ecode, ep, ec, has_coulomb, ccode, K, fl, q0, qd0, t
     M = np.empty((n, n)); V = np.empty(n); G = np.empty(n); S = np.empty(n)
     W = np.empty((n, n + 1)); applied = np.empty(n); f = np.empty(n)
     stuck = np.zeros(n, dtype=np.bool_)
+    KI = np.zeros((2, n), dtype=np.int64); KA = np.zeros((n, 2 * n + 1)); KV = np.zeros((3, n))  # Karnopp's
     w1 = np.empty(n); w2 = np.empty(n); w3 = np.empty(n)
     ist = np.zeros(4, dtype=np.int64); integ = np.zeros(n)
     Mh = np.zeros((n, n)); Bh = np.zeros((n, npairs)); Ch = np.zeros((n, n)); Gh = np.zeros(n)
@@ -626,6 +632,8 @@ def run_loop(mcode, mp, mc, ecode, ep, ec, has_coulomb, ccode, K, fl, q0, qd0, t
     cmd = np.empty(n); sig = np.zeros((3, n)); tau = np.zeros(n); pending = np.zeros(n)
     taud = np.empty(n)
     kq = np.empty((4, n)); kv = np.empty((4, n)); qs_ = np.empty(n); vb = np.empty(n)
+    # 1-D copies of the rows the tick reads: no array views (and their reference counting) in the loop
+    vs_ = np.empty(n); acc_ = np.empty(n); qdk = np.empty(n); qddk = np.empty(n); qdddk = np.empty(n)
     h = dt / substeps
     half = 0.5 * h
     h6 = h / 6.0
@@ -642,8 +650,10 @@ def run_loop(mcode, mp, mc, ecode, ep, ec, has_coulomb, ccode, K, fl, q0, qd0, t
             for i in range(n):
                 qm[i] = q[i]
                 qdm[i] = qd[i]
-        err = control(ccode, tk, qm, qdm, qdes[k], qddes[k], qdddes[k], ecode, ep, ec, K, fl, ist, integ,
-                      Mh, Bh, Ch, Gh, M, V, G, S, w1, w2, w3, cmd, sig)
+        for i in range(n):
+            qdk[i] = qdes[k, i]; qddk[i] = qddes[k, i]; qdddk[i] = qdddes[k, i]
+        err = control(ccode, tk, qm, qdm, qdk, qddk, qdddk, ecode, ep, ec, K, fl, ist,
+                      integ, Mh, Bh, Ch, Gh, M, V, G, S, w1, w2, w3, cmd, sig)
         if err:
             info[0] = 1; info[1] = k - 1; info[2] = err
             for i in range(n):
@@ -673,14 +683,15 @@ def run_loop(mcode, mp, mc, ecode, ep, ec, has_coulomb, ccode, K, fl, q0, qd0, t
         for i in range(n):
             kq[0, i] = qd[i]
         err = acceleration(mcode, mp, mc, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, f, stuck,
-                           W, kv[0])
+                           KI, KA, KV, W, acc_)
         if err:
             info[0] = 3; info[1] = k - 1; info[2] = err
             for i in range(n):
                 errstate[0, i] = q[i]; errstate[1, i] = qd[i]; errstate[2, i] = taud[i]
             return
         for i in range(n):
-            qdds[k, i] = kv[0, i]
+            kv[0, i] = acc_[i]
+            qdds[k, i] = acc_[i]
         if k == n_ticks:
             return
         # --- integrate over [t_k, t_k+1) with tau held ----------------------------
@@ -693,21 +704,25 @@ def run_loop(mcode, mp, mc, ecode, ep, ec, has_coulomb, ccode, K, fl, q0, qd0, t
                         continue
                     for i in range(n):
                         kq[0, i] = qd[i]
+                        vs_[i] = qd[i]
                         qs_[i] = q[i]
                 else:
                     a = half if st < 3 else h
                     for i in range(n):
                         kq[st, i] = qd[i] + a * kv[st - 1, i]
+                        vs_[i] = kq[st, i]
                         qs_[i] = q[i] + a * kq[st - 1, i]
                 if st != 2:  # stages 1 and 2 share the time ts + h/2
                     col = 0 if st == 0 else (1 if st == 1 else 2)
                     for i in range(n):
                         taud[i] = tau[i] + D[k, s, col, i] if has_dist else tau[i]
-                err = acceleration(mcode, mp, mc, has_coulomb, qs_, kq[st], taud, sv, M, V, G, S, applied, f,
-                                   stuck, W, kv[st])
+                err = acceleration(mcode, mp, mc, has_coulomb, qs_, vs_, taud, sv, M, V, G, S, applied, f,
+                                   stuck, KI, KA, KV, W, acc_)
                 if err:
-                    _keep(errstate, qs_, kq[st], taud)
+                    _keep(errstate, qs_, vs_, taud)
                     break
+                for i in range(n):
+                    kv[st, i] = acc_[i]
             if err:
                 break
             for i in range(n):
@@ -715,7 +730,7 @@ def run_loop(mcode, mp, mc, ecode, ep, ec, has_coulomb, ccode, K, fl, q0, qd0, t
                 q[i] = q[i] + h6 * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
                 qd[i] = qd[i] + h6 * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])
             if has_coulomb:  # taud holds tau + tau_d(ts + h), the time _settle uses
-                _settle(mcode, mp, mc, q, qd, vb, taud, sv, M, V, G, S, applied, f, stuck)
+                _settle(mcode, mp, mc, q, qd, vb, taud, sv, M, V, G, S, applied, f, stuck, KI, KA, KV)
         if err:
             info[0] = 4; info[1] = k; info[2] = err
             return
