@@ -41,9 +41,15 @@ Design
   NaN, wrong shapes, time-outs and crashes become failed checks.
 * **Exports** (:mod:`app.grading.export`): Gradescope, PrairieLearn, CSV.
 * **CLI**: ``python -m app grade EXERCISE SUBMISSION.py [--format text|gradescope|prairielearn]``.
+* **Examples** (:mod:`app.grading.examples`): the book's worked Examples 10.1-10.6 as ungraded
+  demonstrations, ``exercises/example_10_N/{statement.md, example.toml, scenario.json}``
+  (no checks.toml, so :func:`list_exercises` does not list them; :func:`list_examples` does).
+* **Lyapunov checks** (:mod:`app.grading.checks_lyapunov`, Exercises 10.11-10.16): the student's
+  law against the book's, v > 0, dv/dt <= 0 measured along the true closed loop, convergence.
 """
 
 from app.grading.exercise import Exercise, ExerciseNotFound, list_exercises, load_exercise
+from app.grading.examples import Example, ExampleNotFound, list_examples, load_example
 from app.grading.grade import grade, grade_file
 from app.grading.report import CheckResult, Report
 from app.grading.runner import (Runner, SandboxAdapter, Session, StudentCodeError, SubprocessRunner,
@@ -51,4 +57,4 @@ from app.grading.runner import (Runner, SandboxAdapter, Session, StudentCodeErro
 
 __all__ = ["Exercise", "ExerciseNotFound", "list_exercises", "load_exercise", "grade", "grade_file",
            "CheckResult", "Report", "Runner", "Session", "StudentCodeError", "SubprocessRunner", "SandboxAdapter",
-           "default_runner"]
+           "default_runner", "Example", "ExampleNotFound", "list_examples", "load_example"]

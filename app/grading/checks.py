@@ -210,8 +210,18 @@ class PredicateCheck(_Check):
         return [self.function]
 
 
+from app.grading.checks_design import (CartesianDampedCheck, CartesianModelCheck, DESIGN_CHECK_TYPES,  # noqa: E402
+                                       PlausibilityAnswerCheck, SensitivityCheck, UpdateRateCheck)
+from app.grading.checks_lyapunov import (LYAPUNOV_CHECK_TYPES, LyapunovControlLawCheck,  # noqa: E402
+                                         LyapunovConvergesCheck, LyapunovDecreaseCheck, LyapunovPositiveCheck,
+                                         LyapunovRateCheck, LyapunovRunsCheck)
+
 CheckSpec = Annotated[Union[AlphaBetaModelCheck, GainsCriticalCheck, CriticallyDampedCheck, TrackingCheck,
-                            ExpressionCheck, ArgmaxCheck, ClosedLoopOdeCheck, PredicateCheck],
+                            ExpressionCheck, ArgmaxCheck, ClosedLoopOdeCheck, PredicateCheck,
+                            CartesianModelCheck, CartesianDampedCheck, SensitivityCheck, UpdateRateCheck,
+                            PlausibilityAnswerCheck,
+                            LyapunovControlLawCheck, LyapunovPositiveCheck, LyapunovDecreaseCheck, LyapunovRunsCheck,
+                            LyapunovRateCheck, LyapunovConvergesCheck],
                       Field(discriminator="type")]
 
 
@@ -665,6 +675,8 @@ CHECK_TYPES: dict[str, Callable[[Any, Context], CheckResult]] = {
     "argmax": _run_argmax,
     "closed_loop_ode": _run_closed_loop,
     "predicate": _run_predicate,
+    **DESIGN_CHECK_TYPES,
+    **LYAPUNOV_CHECK_TYPES,
 }
 
 

@@ -15,7 +15,7 @@ from app.grading.runner import Runner, StudentCodeError, default_runner
 __all__ = ["grade", "grade_file"]
 
 #: Check types that simulate with the student's code in the loop (one process each).
-SIMULATING = {"critically_damped_response", "tracking"}
+SIMULATING = {"critically_damped_response", "tracking", "cartesian_critically_damped", "lyapunov_converges"}
 
 #: Largest submission accepted, in bytes.
 MAX_SOURCE_BYTES = 200_000

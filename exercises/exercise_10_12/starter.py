@@ -1,0 +1,33 @@
+"""Exercise 10.12: prove tau = -Kp Theta - M_hat(Theta) Kv Theta-dot + G(Theta) asymptotically stable.
+
+Write your proof in the comments below (or hand it in separately); the grader checks the law,
+your Lyapunov function v and its rate vdot on the true arm. q, qd are arrays of 2 [rad, rad/s].
+"""
+
+import numpy as np
+
+from app.dynamics import TwoLinkArm
+
+arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)  # the true arm: arm.mass_matrix(q), arm.gravity(q)
+arm_hat = arm.with_params(m1=1.5, m2=1.4)  # the controller's estimate: M_hat(q) = arm_hat.mass_matrix(q)
+KP = np.array([40.0, 20.0])  # diagonal of Kp [N m/rad]
+KV = 10.0                    # Kv = KV * I [1/s]
+
+# Proof:
+#
+
+
+def control(t: float, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, qd_d: np.ndarray,
+            qdd_d: np.ndarray) -> np.ndarray:
+    """The joint torques [N m]; the grader's set point is q_d = 0 (you may use E = q_d - q)."""
+    raise NotImplementedError("write the control law")
+
+
+def v(q: np.ndarray, qd: np.ndarray) -> float:
+    """Your candidate Lyapunov function: 0 at q = qd = 0, positive elsewhere."""
+    raise NotImplementedError("write v")
+
+
+def vdot(q: np.ndarray, qd: np.ndarray) -> float:
+    """dv/dt along the closed loop at the state (q, qd), as a formula."""
+    raise NotImplementedError("write vdot")

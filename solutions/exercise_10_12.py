@@ -1,0 +1,28 @@
+"""Reference solution of Exercise 10.12 (never served to students).
+
+Proof sketch. The closed loop is M Thetaddot + V = -Kp Theta - kv M_hat Thetadot. The same v as in
+10.11, v = 1/2 Thetadot^T M Thetadot + 1/2 Theta^T Kp Theta, built with the TRUE mass matrix (it is
+an energy of the arm, not part of the controller), has vdot = -kv Thetadot^T M_hat Thetadot <= 0
+because M_hat is positive definite; LaSalle as in 10.11 gives Theta -> 0.
+"""
+
+import numpy as np
+
+from app.dynamics import TwoLinkArm
+
+arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
+arm_hat = arm.with_params(m1=1.5, m2=1.4)
+KP = np.array([40.0, 20.0])
+KV = 10.0
+
+
+def control(t, q, qd, q_d, qd_d, qdd_d):
+    return KP * (q_d - q) - arm_hat.mass_matrix(q) @ (KV * qd) + arm.gravity(q)
+
+
+def v(q, qd):
+    return 0.5 * qd @ arm.mass_matrix(q) @ qd + 0.5 * q @ (KP * q)
+
+
+def vdot(q, qd):
+    return -KV * (qd @ arm_hat.mass_matrix(q) @ qd)

@@ -1,0 +1,22 @@
+"""Wrong on purpose: v = 1/2 Theta^T Kp Theta alone: zero for any velocity at Theta = 0."""
+
+import numpy as np
+
+from app.dynamics import TwoLinkArm
+
+arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
+KP = np.array([40.0, 20.0])
+KV = 10.0
+
+
+def control(t, q, qd, q_d, qd_d, qdd_d):
+    e = q_d - q
+    return KP * e - arm.mass_matrix(q) @ (KV * qd) + arm.gravity(q)
+
+
+def v(q, qd):
+    return 0.5 * q @ (KP * q)
+
+
+def vdot(q, qd):
+    return q @ (KP * qd)

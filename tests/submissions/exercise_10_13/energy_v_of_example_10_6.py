@@ -1,0 +1,21 @@
+"""Wrong on purpose: v of Example 10.6 (1/2 Theta-dot^T M Theta-dot + 1/2 Theta^T Kp Theta): for this law its rate is positive somewhere."""
+
+import numpy as np
+
+from app.dynamics import TwoLinkArm
+
+arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
+KP = np.array([50.0, 50.0])
+KV = 14.0
+
+
+def control(t, q, qd, q_d, qd_d, qdd_d):
+    return arm.mass_matrix(q) @ (KP * (q_d - q) - KV * qd) + arm.gravity(q)
+
+
+def v(q, qd):
+    return 0.5 * qd @ arm.mass_matrix(q) @ qd + 0.5 * q @ (KP * q)
+
+
+def vdot(q, qd):
+    return -KV * (qd @ arm.mass_matrix(q) @ qd)

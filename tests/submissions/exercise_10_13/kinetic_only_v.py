@@ -1,0 +1,21 @@
+"""Wrong on purpose: v = 1/2 |Theta-dot|^2 alone: zero at rest anywhere, and it rises as the springs pull."""
+
+import numpy as np
+
+from app.dynamics import TwoLinkArm
+
+arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
+KP = np.array([50.0, 50.0])
+KV = 14.0
+
+
+def control(t, q, qd, q_d, qd_d, qdd_d):
+    return arm.mass_matrix(q) @ (KP * (q_d - q) - KV * qd) + arm.gravity(q)
+
+
+def v(q, qd):
+    return 0.5 * qd @ qd
+
+
+def vdot(q, qd):
+    return -KV * (qd @ qd) - q @ (KP * qd) - qd @ np.linalg.solve(arm.mass_matrix(q), arm.velocity_terms(q, qd))

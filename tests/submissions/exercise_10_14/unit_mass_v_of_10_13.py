@@ -1,0 +1,37 @@
+"""Wrong on purpose: the v of 10.13 reused: with M_hat != M its rate has a cross term of either sign."""
+
+import numpy as np
+
+from app.dynamics import TwoLinkArm
+
+arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
+arm_hat = arm.with_params(m1=1.5, m2=1.4)
+KP = np.array([50.0, 50.0])
+KV = 14.0
+
+
+def _lyapunov_matrix():
+    a = np.linalg.solve(arm.mass_matrix(np.zeros(2)), arm_hat.mass_matrix(np.zeros(2)))
+    f = np.block([[np.zeros((2, 2)), np.eye(2)], [-a * KP, -KV * a]])
+    # F^T P + P F = -I as a linear system in the 16 entries of P (Kronecker form).
+    eye = np.eye(4)
+    p = np.linalg.solve(np.kron(eye, f.T) + np.kron(f.T, eye), -eye.reshape(-1))
+    p = p.reshape(4, 4)
+    return 0.5 * (p + p.T)
+
+
+P = _lyapunov_matrix()
+
+
+def control(t, q, qd, q_d, qd_d, qdd_d):
+    return arm_hat.mass_matrix(q) @ (KP * (q_d - q) - KV * qd) + arm.gravity(q)
+
+
+def v(q, qd):
+    return 0.5 * qd @ qd + 0.5 * q @ (KP * q)
+
+
+def vdot(q, qd):
+    x = np.concatenate([q, qd])
+    qdd = arm.forward_dynamics(q, qd, control(0.0, q, qd, np.zeros(2), None, None))
+    return 2.0 * x @ P @ np.concatenate([qd, qdd])

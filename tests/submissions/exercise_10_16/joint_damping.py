@@ -1,0 +1,25 @@
+"""Wrong on purpose: velocity feedback -Kv Theta-dot in joint space instead of -J^T Kv J Theta-dot (and vdot to match)."""
+
+import numpy as np
+
+from app.dynamics import TwoLinkArm
+
+arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
+X_D = np.array([0.5, 0.4])
+KP = np.array([300.0, 300.0])
+KV = np.array([30.0, 30.0])
+
+
+def control(t, q, qd, q_d, qd_d, qdd_d):
+    j = arm.jacobian(q)
+    dx = X_D - arm.tool_pose(q)
+    return j.T @ (KP * dx) - KV * qd + arm.gravity(q)
+
+
+def v(q, qd):
+    dx = X_D - arm.tool_pose(q)
+    return 0.5 * qd @ arm.mass_matrix(q) @ qd + 0.5 * dx @ (KP * dx)
+
+
+def vdot(q, qd):
+    return -qd @ (KV * qd)

@@ -1,0 +1,24 @@
+"""Half right: 'not a real system', but for a reason that holds only for some parameter values."""
+
+import numpy as np
+
+
+def alpha(q, qd, m1, l1, m2, l2, v2):
+    a, b = m1 * l1**2, m2 * l2**2
+    return np.array([[a, 0.0], [b, b]])
+
+
+def beta(q, qd, m1, l1, m2, l2, v2):
+    return np.array([m1 * l1 * l2 * qd[0] * qd[1], v2 * qd[1]])
+
+
+def gains():
+    return np.full(2, 100.0), np.full(2, 20.0)
+
+
+def is_real_system():
+    return 0.0
+
+
+def reason():
+    return 6
