@@ -4,6 +4,7 @@
 * ``python -m app simulate SCENARIO.json --out RESULT.json`` -- one run, result as JSON;
 * ``python -m app sweep SWEEP.json --out results.csv`` -- a parameter sweep on local worker processes;
 * ``python -m app grade EXERCISE SUBMISSION.py [--format text|gradescope|prairielearn]`` -- autograde a file.
+* ``python -m app grade-batch EXERCISE DIR --out grades.csv [--roster R.csv] [--workers N]`` -- a whole class.
 """
 
 from __future__ import annotations
@@ -189,6 +190,108 @@ def _grade(args: argparse.Namespace) -> int:
     return 0 if report.score == report.max_score else 1
 
 
+def _grade_batch(args: argparse.Namespace) -> int:
+    """``grade-batch EXERCISE DIR --out grades.csv``: grade a folder of submissions on the job machinery."""
+    import tempfile
+
+    from app.course.batch import (BatchError, batch_results, gradebook_rows, report_from_dict, scan_dir,
+                                  submit_batch)
+    from app.grading import ExerciseNotFound, load_exercise
+    from app.grading.export import to_gradescope, to_prairielearn, write_gradebook
+    from app.jobs import LocalJobExecutor, LocalProcessPool
+    from app.settings import Settings
+    from app.store import Store
+
+    if args.workers is not None and args.workers < 1:
+        print(f"--workers must be at least 1, got {args.workers}", file=sys.stderr)
+        return 2
+    try:
+        exercise = load_exercise(args.exercise)
+        entries = scan_dir(args.dir, args.exercise)
+    except (ExerciseNotFound, BatchError) as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    roster: dict[str, dict[str, str]] = {}
+    if args.roster:
+        from app.course.auth import RosterError, parse_roster
+
+        try:
+            students = parse_roster(Path(args.roster).read_text(encoding="utf-8-sig"))
+        except OSError as exc:
+            print(f"cannot read {args.roster}: {exc.strerror}", file=sys.stderr)
+            return 2
+        except RosterError as exc:
+            print(f"{args.roster} is not a valid roster: {exc}", file=sys.stderr)
+            return 2
+        roster = {s.student_id: {"student_id": s.student_id, "last_name": s.last_name,
+                                 "first_name": s.first_name, "email": s.email} for s in students}
+    settings = Settings()
+    with tempfile.TemporaryDirectory(prefix="lab-grade-batch-") as tmp:
+        url = args.database or (settings.database_url if args.backend == "celery" else f"sqlite:///{tmp}/batch.db")
+        store = Store(url, settings.database_schema if args.database is None and args.backend == "celery" else None)
+        store.create_all()
+        pool = None
+        if args.backend == "celery":
+            from app.jobs import CeleryJobExecutor
+
+            executor = CeleryJobExecutor(store)
+        else:
+            pool = LocalProcessPool(args.workers or settings.workers, prestart=True)
+            executor = LocalJobExecutor(store, pool)
+            executor.start()
+        try:
+            job_id = submit_batch(executor, entries, label=f"grade-batch {args.exercise} {args.dir}")
+        except RuntimeError as exc:  # the Celery broker is unreachable
+            print(exc, file=sys.stderr)
+            executor.shutdown()
+            store.close()
+            return 1
+        bar = _Progress(len(entries))
+        try:
+            while True:
+                p = executor.progress(job_id)
+                assert p is not None
+                bar.update(p.done, p.failed, p.elapsed_s, p.remaining_s)
+                if p.status in ("done", "failed", "cancelled"):
+                    break
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            executor.cancel(job_id)
+            bar.close()
+            print("cancelled", file=sys.stderr)
+            return 130
+        finally:
+            executor.shutdown()
+            if pool is not None:
+                pool.shutdown()
+        bar.close()
+        results = batch_results(store, job_id)
+        store.close()
+    failed = [f"{e['filename']}: {status}: {message}" for e, r, status, message in results if r is None]
+    graded = {e["student_id"]: report_from_dict(r) for e, r, _, _ in results if r is not None}
+    rows = gradebook_rows(results, exercise.max_score, roster)
+    text = write_gradebook(rows)
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        sys.stdout.write(text)
+    if args.results_dir:
+        base = Path(args.results_dir)
+        for fmt, conv in (("gradescope", to_gradescope), ("prairielearn", to_prairielearn)):
+            (base / fmt).mkdir(parents=True, exist_ok=True)
+            for sid, rep in graded.items():
+                (base / fmt / f"{sid}__{args.exercise}.json").write_text(json.dumps(conv(rep), indent=1))
+    unknown = sorted(set(graded) - set(roster)) if roster else []
+    missing = [sid for sid in roster if sid not in graded]
+    mean = sum(r.score for r in graded.values()) / len(graded) if graded else 0.0
+    print(f"{len(graded)} graded (mean {mean:.3g} / {exercise.max_score:g}), {len(failed)} failed"
+          + (f", {len(missing)} on the roster without a graded file" if missing else "")
+          + (f", {len(unknown)} not on the roster: {', '.join(unknown[:10])}" if unknown else ""), file=sys.stderr)
+    for line in failed:
+        print(f"  {line}", file=sys.stderr)
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m app", description="Nonlinear manipulator control lab "
                                      "(no command: serve the web app on 127.0.0.1:8000)")
@@ -223,6 +326,22 @@ def build_parser() -> argparse.ArgumentParser:
     grd.add_argument("--view", choices=["full", "student"], default="full",
                      help="'student' hides the details of hidden checks")
     grd.set_defaults(func=_grade)
+
+    gb = sub.add_parser("grade-batch", help="grade a folder of submissions in parallel and write a gradebook CSV")
+    gb.add_argument("exercise", help="exercise id, e.g. exercise_10_18")
+    gb.add_argument("dir", help="folder of submissions: <student_id>.py, <student_id>/<exercise_id>.py, "
+                                "<exercise_id>/<student_id>.py or <student_id>__<exercise_id>.py")
+    gb.add_argument("--out", help="gradebook CSV (default: standard output)")
+    gb.add_argument("--roster", help="roster CSV (student_id, name or last_name/first_name, email): "
+                                     "names and e-mails in the gradebook, one row per student")
+    gb.add_argument("--workers", type=int, default=None, help="worker processes (default: LAB_WORKERS or all cores)")
+    gb.add_argument("--results-dir", default=None,
+                    help="also write gradescope/ and prairielearn/ results.json files per submission here")
+    gb.add_argument("--backend", choices=["local", "celery"], default="local",
+                    help="local worker processes, or Celery workers (LAB_CELERY_* settings; see docs)")
+    gb.add_argument("--database", default=None, help="keep the job in this database URL (default: a temporary "
+                                                     "SQLite file; with --backend celery: LAB_DATABASE_URL)")
+    gb.set_defaults(func=_grade_batch)
     return parser
 
 

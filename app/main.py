@@ -14,6 +14,7 @@ from typing import Any, AsyncIterator
 from fastapi import FastAPI
 
 from app.api.errors import install_error_handlers
+from app.api.exercise_routes import install_course
 from app.api.middleware import BodyGuard
 from app.api.pages import install_pages
 from app.api.routes import router
@@ -47,9 +48,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         _announce_sandbox()
         services.start()
+        course.start(services.store, services.executor)
         try:
             yield
         finally:
+            course.stop()
             services.stop()
 
     app = FastAPI(title="Nonlinear Control Lab", version=_version(), description=_DESCRIPTION, lifespan=lifespan)
@@ -57,6 +60,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.services = services
     install_error_handlers(app)
     app.include_router(router)
+    course = install_course(app, settings)
     install_pages(app)
     app.add_middleware(BodyGuard, max_bytes=settings.max_request_bytes)
     logging.getLogger("app").setLevel(logging.INFO)

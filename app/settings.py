@@ -16,12 +16,24 @@ LAB_RUN_TIME_LIMIT_S   120                                 wall-clock limit of o
 LAB_MAX_POINTS         10 000                              most samples a simulation response may ask for
 LAB_RESUME_JOBS        true                                resume interrupted jobs on start-up
 LAB_HOST / LAB_PORT    127.0.0.1 / 8000                    where ``python -m app serve`` listens
+LAB_INSTRUCTOR_TOKEN   (none: generated at first start)    the instructor's credential; when unset, one is
+                                                           generated into ``<data dir>/instructor_token``
+LAB_DATA_DIR           the SQLite file's folder, or        where generated secrets are kept
+                       ``./data``
+LAB_SESSION_LIFETIME_S 43 200 (12 h)                       lifetime of a browser session
+LAB_API_TOKEN_LIFETIME_S 7 776 000 (90 days)               lifetime of an API token
+LAB_LOGIN_MAX_FAILURES 5 per id, 20 per client address     failed sign-ins allowed per window (then 429)
+LAB_LOGIN_WINDOW_S     900                                 the window of the sign-in rate limit [s]
+LAB_GRADING_THREADS    2                                   submissions graded at the same time
+LAB_GRADING_BACKEND    ``local``                           batch/regrade jobs: ``local`` process pool or
+                                                           ``celery`` workers (docs/course-operations.md)
 =====================  ==================================  ===========================================
 """
 
 from __future__ import annotations
 
 import os
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -52,6 +64,19 @@ class Settings(BaseSettings):
     resume_jobs: bool = Field(True, description="re-queue the unfinished items of interrupted jobs on start-up")
     host: str = Field("127.0.0.1", description="address `python -m app serve` binds to")
     port: int = Field(8000, ge=0, le=65535, description="port `python -m app serve` listens on")
+    instructor_token: str | None = Field(None, min_length=16, repr=False,
+                                         description="instructor credential (generated into the data dir if unset)")
+    data_dir: str | None = Field(None, description="folder for generated secrets (default: the SQLite file's "
+                                                   "folder, else ./data)")
+    session_lifetime_s: float = Field(43_200.0, gt=0, description="lifetime of a browser session [s]")
+    api_token_lifetime_s: float = Field(7_776_000.0, gt=0, description="lifetime of an API token [s]")
+    login_max_failures: int = Field(5, ge=1, description="failed sign-ins per student id per window")
+    login_max_failures_per_client: int = Field(20, ge=1, description="failed sign-ins per client address per window")
+    login_window_s: float = Field(900.0, gt=0, description="window of the sign-in rate limit [s]")
+    grading_threads: int = Field(2, ge=1, le=64, description="submissions graded at the same time")
+    grading_backend: Literal["local", "celery"] = Field(
+        "local", description="where batch and regrade jobs run: the server's process pool, or Celery workers "
+                             "(app.jobs.CeleryJobExecutor; broker LAB_CELERY_BROKER_URL)")
 
     @field_validator("database_url")
     @classmethod

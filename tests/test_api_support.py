@@ -34,7 +34,7 @@ def exercise(**changes: Any) -> dict[str, Any]:
 
 def settings_for(tmp_path: Path, **overrides: Any) -> Settings:
     values: dict[str, Any] = {"database_url": f"sqlite:///{tmp_path}/lab.db", "workers": 2,
-                              "run_time_limit_s": 60.0}
+                              "run_time_limit_s": 60.0, "data_dir": str(tmp_path)}
     values.update(overrides)
     return Settings(**values)
 

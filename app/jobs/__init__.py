@@ -12,3 +12,12 @@ from app.jobs.pool import LocalProcessPool, PoolClosed, TaskError, TimeLimitExce
 
 __all__ = ["JobExecutor", "JobProgress", "JobSpec", "LocalJobExecutor", "LocalProcessPool", "PoolClosed",
            "TaskError", "TimeLimitExceeded", "WorkerCrashed"]
+
+
+def __getattr__(name: str):
+    # The Celery backend is imported on first use only: the local pool must not pay for (or need) Celery.
+    if name == "CeleryJobExecutor":
+        from app.jobs.celery_executor import CeleryJobExecutor
+
+        return CeleryJobExecutor
+    raise AttributeError(f"module 'app.jobs' has no attribute {name!r}")

@@ -1,0 +1,124 @@
+"""Pydantic models of the course endpoints (sign-in, exercises, submissions, assignments)."""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from typing import Any, Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from app.api.schemas import ErrorResponse
+from app.grading.grade import MAX_SOURCE_BYTES
+
+__all__ = ["COURSE_ERRORS", "LoginRequest", "Me", "SourceBody", "LatePolicy", "AssignmentIn", "AssignmentPatch", "TokenOut",
+           "assignment_columns"]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class LoginRequest(_Strict):
+    """Either a student's id and access code, or the instructor's token."""
+
+    student_id: Optional[str] = Field(None, min_length=1, max_length=64, examples=["s001"])
+    code: Optional[str] = Field(None, min_length=1, max_length=200)
+    instructor_token: Optional[str] = Field(None, min_length=1, max_length=500)
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "LoginRequest":
+        student = self.student_id is not None or self.code is not None
+        if self.instructor_token is not None and student:
+            raise ValueError("give either student_id and code, or instructor_token, not both")
+        if self.instructor_token is None and (self.student_id is None or self.code is None):
+            raise ValueError("give student_id and code (a student), or instructor_token (the instructor)")
+        return self
+
+
+class Me(BaseModel):
+    role: Literal["anonymous", "student", "instructor"]
+    student_id: Optional[str] = None
+    name: Optional[str] = None
+    csrf_token: Optional[str] = None
+
+
+class TokenOut(BaseModel):
+    token: str
+    expires_at: str
+
+
+class SourceBody(_Strict):
+    """The student's Python file as text."""
+
+    source: str = Field(max_length=MAX_SOURCE_BYTES, description="the whole submission file")
+
+
+class LatePolicy(_Strict):
+    per_day: float = Field(0.0, ge=0.0, le=1.0, description="share of the maximum score lost per day late")
+    max_days: Optional[int] = Field(None, ge=0, le=365, description="days counted at most (null: no cap)")
+
+
+def _utc(v: datetime) -> float:
+    # A due date without a time zone is read as UTC.
+    return (v if v.tzinfo is not None else v.replace(tzinfo=timezone.utc)).timestamp()
+
+
+class AssignmentIn(_Strict):
+    id: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", examples=["hw1"])
+    title: str = Field(min_length=1, max_length=200)
+    exercises: list[str] = Field(min_length=1, max_length=100)
+    due_at: datetime = Field(description="ISO 8601; without a time zone: UTC")
+    late_policy: LatePolicy = Field(default_factory=LatePolicy)
+    submission_limit: Optional[int] = Field(None, ge=1, le=10_000, description="per student per exercise")
+    counts: Literal["best", "last"] = "best"
+
+    @field_validator("exercises")
+    @classmethod
+    def _unique(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v):
+            raise ValueError("exercises must not repeat")
+        return v
+
+
+class AssignmentPatch(_Strict):
+    title: Optional[str] = Field(None, min_length=1, max_length=200)
+    exercises: Optional[list[str]] = Field(None, min_length=1, max_length=100)
+    due_at: Optional[datetime] = None
+    late_policy: Optional[LatePolicy] = None
+    submission_limit: Optional[int] = Field(None, ge=1, le=10_000)
+    counts: Optional[Literal["best", "last"]] = None
+
+
+def assignment_columns(body: BaseModel, partial: bool) -> dict[str, Any]:
+    """The table columns of an assignment body (``partial``: only the fields that were sent)."""
+    data = body.model_dump(exclude_unset=partial)
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        if v is None and k != "submission_limit":
+            continue  # null only clears the submission limit; other fields keep their value
+        if k == "due_at":
+            out["due_at"] = _utc(v)
+        elif k == "late_policy":
+            lp = v or {}
+            out["late_per_day"] = float(lp.get("per_day", 0.0))
+            out["late_max_days"] = lp.get("max_days")
+        else:
+            out[k] = v
+    return out
+
+
+def _err(description: str) -> dict:
+    return {"model": ErrorResponse, "description": description}
+
+
+#: The error answers every course endpoint may give (documented in the OpenAPI schema).
+COURSE_ERRORS: dict = {
+    401: _err("not signed in, or bad credentials"),
+    403: _err("signed in, but not allowed (wrong role or missing/wrong X-CSRF-Token)"),
+    404: _err("no such exercise, submission, student, assignment or job (or not yours)"),
+    409: _err("conflict, e.g. the submission limit is reached"),
+    413: _err("request body over the server's size limit"),
+    422: _err("invalid request; the message names the field"),
+    429: _err("too many failed sign-in attempts; see Retry-After"),
+    503: _err("the grading backend is unavailable"),
+}

@@ -1,0 +1,117 @@
+"""Exercise and submission endpoints (issue 5's API), and ``install_course`` that wires the course API.
+
+* ``GET /api/exercises``, ``GET /api/exercises/{id}``: anyone;
+* ``POST /api/exercises/{id}/run``: anyone, visible checks only, not recorded;
+* ``POST /api/exercises/{id}/submissions``: a signed-in student; graded and recorded;
+* ``GET /api/exercises/{id}/submissions``: the caller's own; ``GET /api/submissions/{id}``: owner or instructor.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import anyio
+from fastapi import APIRouter, Depends, FastAPI, Request
+from starlette.responses import JSONResponse
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from app.api.auth_routes import course_service, install_course_errors, principal
+from app.api.auth_routes import router as auth_router
+from app.api.course_schemas import COURSE_ERRORS, SourceBody
+from app.api.errors import ApiError
+from app.api.instructor_routes import router as instructor_router
+from app.course.service import CourseError, CourseService, Principal
+from app.settings import Settings
+
+__all__ = ["router", "install_course"]
+
+router = APIRouter(prefix="/api", tags=["exercises"], responses=COURSE_ERRORS)
+
+
+@router.get("/exercises", summary="Examples and exercises, grouped by section")
+def list_all(request: Request, p: Principal = Depends(principal)) -> dict[str, Any]:
+    """A signed-in student also gets their own status per exercise (attempts, best and last score)."""
+    return course_service(request).catalog(p)
+
+
+@router.get("/exercises/{exercise_id}", summary="One exercise: statement, starter, visible checks")
+def detail(exercise_id: str, request: Request, p: Principal = Depends(principal)) -> dict[str, Any]:
+    """The statement as HTML with MathML, the starter file, required functions, the visible checks by
+    name, how many hidden checks there are and their points (never their parameters)."""
+    return course_service(request).exercise_detail(exercise_id, p)
+
+
+@router.post("/exercises/{exercise_id}/run", summary="Run the visible checks (not recorded)")
+async def run(exercise_id: str, body: SourceBody, request: Request, p: Principal = Depends(principal)
+              ) -> dict[str, Any]:
+    """Open to anyone: the student's code runs in the grader's sandbox; the report is the student view."""
+    return await course_service(request).run(exercise_id, body.source, p)
+
+
+@router.post("/exercises/{exercise_id}/submissions", status_code=201, summary="Submit (signed-in student)")
+async def submit(exercise_id: str, body: SourceBody, request: Request, p: Principal = Depends(principal)
+                 ) -> dict[str, Any]:
+    """Graded on every check and recorded; the response is the student view of the report."""
+    return await course_service(request).submit(exercise_id, body.source, p)
+
+
+@router.get("/exercises/{exercise_id}/submissions", summary="My submissions of an exercise (newest first)")
+def my_submissions(exercise_id: str, request: Request, p: Principal = Depends(principal)) -> list[dict[str, Any]]:
+    return course_service(request).own_submissions(exercise_id, p)
+
+
+@router.get("/submissions/{submission_id}", summary="One submission (owner or instructor)")
+def submission(submission_id: str, request: Request, p: Principal = Depends(principal)) -> dict[str, Any]:
+    return course_service(request).get_submission(submission_id, p)
+
+
+class JobsGuard:
+    """ASGI middleware: grading jobs live in the generic job tables, whose items hold students' files
+    and full reports; ``/api/jobs/{id}...`` of a job that is not a sweep is answered only for the instructor.
+    """
+
+    def __init__(self, app: ASGIApp):
+        self.app = app
+        self._kinds: dict[str, str] = {}  # job id -> kind (a job's kind never changes): one look-up per job
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        path = scope.get("path", "") if scope["type"] == "http" else ""
+        if path.startswith("/api/jobs/"):
+            job_id = path[len("/api/jobs/"):].split("/", 1)[0]
+            if self._kinds.get(job_id) != "sweep":
+                request = Request(scope)
+                # The database look-ups run in a worker thread, off the event loop.
+                denied = await anyio.to_thread.run_sync(self._denied, request, job_id)
+                if denied is not None:
+                    await denied(scope, receive, send)
+                    return
+        await self.app(scope, receive, send)
+
+    def _denied(self, request: Request, job_id: str) -> JSONResponse | None:
+        svc: CourseService | None = getattr(request.app.state, "course", None)
+        store = svc.store if svc is not None else None
+        kind = self._kinds.get(job_id)
+        if kind is None:
+            job = store.get_job(job_id) if store is not None and job_id else None
+            if job is None:
+                return None  # the route answers 404
+            kind = self._kinds[job_id] = job.kind
+        if kind == "sweep":
+            return None
+        try:
+            svc.require_instructor(principal(request))
+        except CourseError as exc:
+            return ApiError(exc.status, exc.errors, exc.type).response()
+        return None
+
+
+def install_course(app: FastAPI, settings: Settings) -> CourseService:
+    """Add the course API to the app; the returned service is started in the lifespan (``start(store, executor)``)."""
+    service = CourseService(settings)
+    app.state.course = service
+    install_course_errors(app)
+    app.include_router(auth_router)
+    app.include_router(router)
+    app.include_router(instructor_router)
+    app.add_middleware(JobsGuard)
+    return service

@@ -1,0 +1,140 @@
+"""Instructor endpoints: roster, assignments, gradebook, full reports, exports, batches, similarity.
+
+Every route depends on :func:`instructor`: anonymous callers get 401, students 403.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal, Optional
+
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.responses import PlainTextResponse
+
+from app.api.auth_routes import course_service, principal
+from app.api.course_schemas import COURSE_ERRORS, AssignmentIn, AssignmentPatch, assignment_columns
+from app.course.service import CourseError, Principal
+
+__all__ = ["router", "instructor"]
+
+
+def instructor(request: Request, p: Principal = Depends(principal)) -> Principal:
+    course_service(request).require_instructor(p)
+    return p
+
+
+router = APIRouter(prefix="/api/instructor", tags=["instructor"], dependencies=[Depends(instructor)],
+                   responses=COURSE_ERRORS)
+
+
+async def _upload(request: Request, field: str = "file") -> tuple[bytes, dict[str, str]]:
+    """The uploaded bytes: a multipart ``file`` field, or the raw body; plus the other form fields."""
+    ctype = request.headers.get("content-type", "")
+    if ctype.startswith("multipart/form-data"):
+        form = await request.form()
+        up = form.get(field)
+        if up is None or isinstance(up, str):
+            raise CourseError(422, ("body", field), f"expected a file in the multipart field {field!r}")
+        data = await up.read()
+        fields = {k: v for k, v in form.items() if isinstance(v, str)}
+        await form.close()
+        return data, fields
+    return await request.body(), {}
+
+
+@router.get("/roster", summary="The students")
+def roster(request: Request) -> list[dict[str, Any]]:
+    return course_service(request).list_students()
+
+
+@router.post("/roster", summary="Import a roster CSV (text body or multipart file); returns new access codes once")
+async def import_roster(request: Request, reset_codes: bool = Query(False, description="new codes for everyone")
+                        ) -> dict[str, Any]:
+    """Columns: student_id, email and name (or last_name + first_name). Students already on the roster are
+    updated and keep their code unless `reset_codes`."""
+    data, _ = await _upload(request)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise CourseError(422, ("body",), "the roster must be UTF-8 text (CSV)") from None
+    return course_service(request).import_roster(text, reset_codes)
+
+
+@router.get("/gradebook", summary="Gradebook as JSON")
+def gradebook(request: Request) -> dict[str, Any]:
+    return course_service(request).gradebook()
+
+
+@router.get("/gradebook.csv", summary="Gradebook as CSV",
+            responses={200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "the CSV file"}})
+def gradebook_csv(request: Request, assignment: Optional[str] = Query(
+        None, description="one assignment: exactly student_id, last_name, first_name, email, raw_score, "
+                          "late_submission_penalty, score, max_score")) -> PlainTextResponse:
+    text = course_service(request).gradebook_csv(assignment)
+    name = f"gradebook-{assignment}.csv" if assignment else "gradebook.csv"
+    return PlainTextResponse(text, media_type="text/csv",
+                             headers={"Content-Disposition": f'attachment; filename="{name}"'})
+
+
+@router.get("/students/{student_id}/submissions", summary="A student's submissions with full reports")
+def student_submissions(student_id: str, request: Request) -> list[dict[str, Any]]:
+    return course_service(request).student_submissions(student_id)
+
+
+@router.get("/submissions/{submission_id}", summary="One submission with its full report")
+def submission(submission_id: str, request: Request, p: Principal = Depends(principal)) -> dict[str, Any]:
+    return course_service(request).get_submission(submission_id, p)
+
+
+@router.get("/submissions/{submission_id}/export", summary="Gradescope or PrairieLearn results of a submission")
+def export(submission_id: str, request: Request,
+           format: Literal["gradescope", "prairielearn"] = Query("gradescope")) -> dict[str, Any]:
+    return course_service(request).export_submission(submission_id, format)
+
+
+@router.get("/assignments", summary="Assignments")
+def assignments(request: Request) -> list[dict[str, Any]]:
+    return course_service(request).list_assignments()
+
+
+@router.post("/assignments", status_code=201, summary="Create an assignment")
+def create_assignment(body: AssignmentIn, request: Request) -> dict[str, Any]:
+    return course_service(request).create_assignment(assignment_columns(body, partial=False))
+
+
+@router.patch("/assignments/{assignment_id}", summary="Change an assignment")
+def update_assignment(assignment_id: str, body: AssignmentPatch, request: Request) -> dict[str, Any]:
+    return course_service(request).update_assignment(assignment_id, assignment_columns(body, partial=True))
+
+
+@router.delete("/assignments/{assignment_id}", status_code=204, summary="Delete an assignment")
+def delete_assignment(assignment_id: str, request: Request) -> None:
+    course_service(request).delete_assignment(assignment_id)
+
+
+@router.post("/batches", status_code=202, summary="Grade a zip of a whole class's submissions")
+async def create_batch(request: Request, exercise: Optional[str] = Query(
+        None, description="the exercise every file is for (else named in each path)")) -> dict[str, Any]:
+    """A zip (multipart field `file`, or the raw body) named as documented in the README."""
+    data, fields = await _upload(request)
+    return course_service(request).create_batch(data, exercise or fields.get("exercise") or None)
+
+
+@router.get("/batches/{job_id}", summary="Progress of a batch or regrade; results when finished")
+def batch_status(job_id: str, request: Request) -> dict[str, Any]:
+    return course_service(request).batch_status(job_id)
+
+
+@router.delete("/batches/{job_id}", summary="Cancel a batch or regrade")
+def cancel_batch(job_id: str, request: Request) -> dict[str, Any]:
+    return course_service(request).cancel_batch(job_id)
+
+
+@router.post("/exercises/{exercise_id}/regrade", status_code=202, summary="Regrade every submission of an exercise")
+def regrade(exercise_id: str, request: Request) -> dict[str, Any]:
+    return course_service(request).regrade(exercise_id)
+
+
+@router.get("/similarity", summary="Near-identical submissions of an exercise (a hint, not a verdict)")
+def similarity(request: Request, exercise: str = Query(...),
+               threshold: float = Query(0.9, gt=0.0, le=1.0)) -> dict[str, Any]:
+    return course_service(request).similarity(exercise, threshold)

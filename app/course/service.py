@@ -1,0 +1,959 @@
+"""Course operations behind the API: identities, exercises, submissions, assignments, gradebook, batches.
+
+:class:`CourseService` is started with the app (after the job store) and
+holds no HTTP code: the routers in ``app/api`` translate requests into its
+calls and its :class:`CourseError` into error responses. Every method that
+returns data takes the caller's :class:`Principal` and checks on the server
+what that caller may see:
+
+* anonymous: the exercise list and pages, and the visible checks of ``run``;
+* a student: the above plus their OWN submissions (another student's id is
+  answered "not found", so ids cannot be probed);
+* the instructor: everything, including full reports.
+
+Student code is graded by :mod:`app.grading` (its default runner is the
+sandbox, never this process), in a small thread pool so the event loop keeps
+answering. Late penalties and due-date visibility are computed when read,
+from the stored submission time and the assignment's current settings, with
+an injectable clock (``service.clock``), so an instructor who moves a due
+date changes every affected grade consistently.
+
+Late policy: a submission ``d`` days after the due date (``d`` rounded up to
+whole days) loses ``per_day x min(d, max_days)`` of the exercise's maximum
+score (``max_days`` null: no cap), never more than its raw score.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import hmac
+import io
+import logging
+import math
+import re
+import sys
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+from sqlalchemy import delete, func, select, update
+from sqlalchemy.engine import make_url
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import sessionmaker
+
+from app.course.auth import (STUDENT_ID, RateLimiter, RosterError, hash_code, instructor_token, new_access_code,
+                             new_token, parse_roster, token_digest, verify_code)
+from app.course.render import render_statement
+from app.grading import Exercise, ExerciseNotFound, Report, grade, list_exercises, load_exercise
+from app.grading.export import GRADEBOOK_FIELDS, to_gradescope, to_prairielearn, write_gradebook
+from app.grading.report import CheckResult
+from app.settings import Settings
+from app.store.course_models import (ApiTokenRow, AssignmentRow, CourseJobRow, SessionRow, StudentRow,
+                                     SubmissionRow)
+
+__all__ = ["CourseService", "CourseError", "Principal", "ANONYMOUS", "SECTION_TITLES", "report_from_dict",
+           "error_line", "late_penalty", "Grader", "student_report"]
+
+log = logging.getLogger("app.course")
+
+#: Titles of the chapter's sections (Craig, ch. 10), for grouping the exercise list.
+SECTION_TITLES = {
+    "10.1": "Introduction", "10.2": "Nonlinear and time-varying systems",
+    "10.3": "Multi-input, multi-output control systems", "10.4": "The control problem for manipulators",
+    "10.5": "Practical considerations", "10.6": "Current industrial-robot control systems",
+    "10.7": "Lyapunov stability analysis", "10.8": "Cartesian-based control systems", "10.9": "Adaptive control",
+}
+
+DAY_S = 86_400.0
+#: The grader: ``(exercise, source, only) -> Report``; tests inject a fake.
+Grader = Callable[[Exercise, str, Optional[list[str]]], Report]
+_LINE = re.compile(r"\bline (\d+)\b")
+
+
+class CourseError(Exception):
+    """An error for the client: HTTP status, ``(loc, message)`` pairs and a type."""
+
+    def __init__(self, status: int, loc: tuple[Any, ...], message: str, type_: str = "value_error",
+                 headers: dict[str, str] | None = None):
+        self.status, self.errors, self.type, self.headers = status, [(loc, message)], type_, headers
+        super().__init__(message)
+
+
+def _not_found(loc: tuple[Any, ...], what: str) -> CourseError:
+    return CourseError(404, loc, what, "not_found")
+
+
+@dataclass(frozen=True)
+class Principal:
+    """Who is calling: ``role`` anonymous | student | instructor, and how they authenticated."""
+
+    role: str
+    student_id: Optional[str] = None
+    name: Optional[str] = None
+    csrf_token: Optional[str] = None
+    session_id: Optional[str] = None
+    via: str = "none"  # "none" | "cookie" | "bearer"
+
+    @property
+    def is_instructor(self) -> bool:
+        return self.role == "instructor"
+
+    @property
+    def is_student(self) -> bool:
+        return self.role == "student"
+
+    def public(self) -> dict[str, Any]:
+        return {"role": self.role, "student_id": self.student_id, "name": self.name, "csrf_token": self.csrf_token}
+
+
+ANONYMOUS = Principal("anonymous")
+
+
+def error_line(message: str) -> Optional[int]:
+    """The line of the student's file a check message refers to ("... (line 12)"), else None."""
+    m = _LINE.search(message or "")
+    return int(m.group(1)) if m else None
+
+
+def _with_lines(report: dict[str, Any]) -> dict[str, Any]:
+    for c in report.get("checks", []):
+        c["error_line"] = error_line(c.get("message", ""))
+    return report
+
+
+def student_report(report: Report, after_due_date: bool) -> dict[str, Any]:
+    """The student's view of a report as a dict, with ``error_line`` per check.
+
+    On top of :meth:`Report.for_student` (hidden checks lose message, plot and
+    details), a check the student may not know yet also loses its name and type
+    ("hidden check 2"): names such as "closed loop on another trajectory" hint at
+    the hidden scenario, and the exercise page lists hidden checks only by count.
+    """
+    d = report.for_student(after_due_date=after_due_date).to_dict()
+    n = 0
+    for c in d["checks"]:
+        if c["visibility"] == "hidden" or (c["visibility"] == "after_due_date" and not after_due_date):
+            n += 1
+            c["name"] = (f"hidden check {n}" if c["visibility"] == "hidden"
+                         else f"check shown after the due date ({n})")
+            c["type"], c["elapsed"] = "hidden", 0.0
+    return _with_lines(d)
+
+
+def report_from_dict(d: dict[str, Any]) -> Report:
+    """Rebuild a :class:`Report` from its :meth:`Report.to_dict` form (as stored)."""
+    fields = CheckResult.__dataclass_fields__
+    checks = tuple(CheckResult(**{k: v for k, v in c.items() if k in fields}) for c in d.get("checks", []))
+    return Report(d["exercise_id"], d.get("title", ""), checks, float(d.get("execution_time") or 0.0),
+                  d.get("load_error"))
+
+
+def late_penalty(submitted_at: float, score: float, max_score: float, assignment: Optional[AssignmentRow]
+                 ) -> tuple[bool, float, int]:
+    """``(late, penalty points, days late counted)`` of a submission under an assignment's policy."""
+    if assignment is None or submitted_at <= assignment.due_at:
+        return False, 0.0, 0
+    days = math.ceil((submitted_at - assignment.due_at) / DAY_S)
+    counted = days if assignment.late_max_days is None else min(days, assignment.late_max_days)
+    penalty = min(max(score, 0.0), assignment.late_per_day * counted * max_score)
+    return True, round(penalty, 6), counted
+
+
+def _default_grader(exercise: Exercise, source: str, only: Optional[list[str]]) -> Report:
+    # app.grading's default runner: the sandbox (or its subprocess stand-in), never this process.
+    return grade(exercise, source, only=only)
+
+
+def _iso(t: float) -> str:
+    from datetime import datetime, timezone
+
+    return datetime.fromtimestamp(t, timezone.utc).isoformat().replace("+00:00", "Z")
+
+
+def _examples_module() -> Any:
+    try:
+        from app.grading import examples
+    except ImportError:
+        return None
+    return examples
+
+
+class CourseService:
+    """Course state and rules (see the module docstring).
+
+    Parameters
+    ----------
+    settings
+        Server settings (instructor token, data dir, lifetimes, rate limits).
+    clock
+        POSIX time source for deadlines, sessions and submission times (tests inject one).
+    grader
+        Grades one submission; default :func:`app.grading.grade` with the sandboxed runner.
+    """
+
+    def __init__(self, settings: Settings, clock: Callable[[], float] = time.time, grader: Grader | None = None):
+        self.settings = settings
+        self.clock = clock
+        self.grader: Grader = grader or _default_grader
+        self.store: Any = None
+        self.executor: Any = None
+        self._session: Any = None
+        self._instructor_token: Optional[str] = None
+        self.instructor_token_file: Optional[Path] = None
+        self._pool: Optional[ThreadPoolExecutor] = None
+        self.id_limiter = RateLimiter(settings.login_max_failures, settings.login_window_s)
+        self.client_limiter = RateLimiter(settings.login_max_failures_per_client, settings.login_window_s)
+
+    # -- life cycle -----------------------------------------------------------------
+    def data_dir(self) -> Path:
+        if self.settings.data_dir:
+            return Path(self.settings.data_dir).expanduser()
+        u = make_url(self.settings.database_url)
+        db = u.database or ""
+        if u.get_backend_name() == "sqlite" and db and db != ":memory:" and not db.startswith("file:"):
+            return Path(db).expanduser().resolve().parent
+        return Path("data")
+
+    def start(self, store: Any, executor: Any = None) -> None:
+        """Attach to the started job store (same engine and tables) and settle the instructor credential."""
+        self.store, self.executor = store, executor
+        self._own_executor = None
+        if self.settings.grading_backend == "celery":
+            # Batch and regrade jobs go to Celery workers (several machines, one PostgreSQL database).
+            from app.jobs import CeleryJobExecutor
+
+            self.executor = self._own_executor = CeleryJobExecutor(store)
+            self.executor.start()
+        self._session = sessionmaker(store.engine, expire_on_commit=False)
+        token, path, new = instructor_token(self.settings.instructor_token, self.data_dir())
+        self._instructor_token, self.instructor_token_file = token, path
+        self._pool = ThreadPoolExecutor(self.settings.grading_threads, thread_name_prefix="grading")
+        if path is None:
+            msg = "instructor credential: from LAB_INSTRUCTOR_TOKEN"
+        elif new:
+            msg = (f"instructor credential generated and stored in {path} (set LAB_INSTRUCTOR_TOKEN to choose "
+                   f"your own): {token}\n  sign in at /signin with it, or send 'Authorization: Bearer <token>' "
+                   "to the /api/instructor endpoints")
+        else:
+            msg = (f"instructor credential: stored in {path}; sign in at /signin with it, or send "
+                   "'Authorization: Bearer <token>'")
+        print(msg, file=sys.stderr, flush=True)
+
+    def stop(self) -> None:
+        if getattr(self, "_own_executor", None) is not None:
+            self._own_executor.shutdown()
+            self._own_executor = None
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+
+    def _db(self) -> Any:
+        if self._session is None:
+            raise CourseError(503, (), "the server is starting or stopping; try again", "unavailable")
+        return self._session
+
+    # -- identity -------------------------------------------------------------------
+    def resolve(self, cookie: Optional[str], authorization: Optional[str]) -> Principal:
+        """The caller from a bearer token (wins) or the session cookie; anonymous if neither.
+
+        A bearer token that is not valid is an error (401), not anonymity: a
+        script with a stale token must learn it.
+        """
+        if authorization:
+            scheme, _, value = authorization.partition(" ")
+            value = value.strip()
+            if scheme.lower() != "bearer" or not value:
+                raise CourseError(401, ("header", "Authorization"), "expected 'Bearer <token>'", "unauthorized")
+            return self._bearer(value)
+        if cookie:
+            now = self.clock()
+            with self._db()() as s:
+                row = s.get(SessionRow, token_digest(cookie))
+                if row is not None and row.expires_at > now:
+                    return Principal(row.role, row.student_id, self._name(s, row.student_id), row.csrf_token,
+                                     row.id, "cookie")
+        return ANONYMOUS
+
+    def _bearer(self, token: str) -> Principal:
+        if self._instructor_token and hmac.compare_digest(token.encode(), self._instructor_token.encode()):
+            return Principal("instructor", via="bearer")
+        with self._db()() as s:
+            row = s.get(ApiTokenRow, token_digest(token))
+            if row is None or row.expires_at <= self.clock():
+                raise CourseError(401, ("header", "Authorization"), "the bearer token is not valid or has expired",
+                                  "unauthorized")
+            return Principal(row.role, row.student_id, self._name(s, row.student_id), via="bearer")
+
+    @staticmethod
+    def _name(s: Any, student_id: Optional[str]) -> Optional[str]:
+        if student_id is None:
+            return None
+        row = s.get(StudentRow, student_id)
+        return row.name if row is not None else None
+
+    def _limited(self, keys: list[tuple[RateLimiter, str]]) -> None:
+        wait = max(lim.retry_after(k) for lim, k in keys)
+        if wait > 0:
+            raise CourseError(429, (), f"too many failed sign-in attempts; try again in {math.ceil(wait)} s",
+                              "rate_limited", headers={"Retry-After": str(math.ceil(wait))})
+
+    def login(self, student_id: Optional[str], code: Optional[str], token: Optional[str], client: str
+              ) -> tuple[Principal, str]:
+        """Check credentials and open a session: ``(principal, cookie value)``.
+
+        Failed attempts are counted per student id (or "instructor") and per
+        client address; over the limit every attempt (even a right one) gets 429.
+        """
+        who = "instructor" if token is not None else f"student:{student_id}"
+        keys = [(self.id_limiter, who), (self.client_limiter, client)]
+        self._limited(keys)
+        if token is not None:
+            ok = bool(self._instructor_token) and hmac.compare_digest(token.encode(), self._instructor_token.encode())
+            role, sid = "instructor", None
+        else:
+            with self._db()() as s:
+                row = s.get(StudentRow, student_id) if student_id else None
+                # Verify against a dummy hash for unknown ids too, so timing does not reveal the roster.
+                ok = verify_code(code or "", row.code_hash if row is not None else _DUMMY_HASH) and row is not None
+            role, sid = "student", student_id
+        if not ok:
+            for lim, k in keys:
+                lim.fail(k)
+            raise CourseError(401, ("body",), "the credentials are not valid", "unauthorized")
+        self.id_limiter.reset(who)
+        cookie, csrf = new_token(), new_token()
+        now = self.clock()
+        with self._db().begin() as s:
+            s.execute(delete(SessionRow).where(SessionRow.expires_at <= now))
+            s.add(SessionRow(id=token_digest(cookie), role=role, student_id=sid, csrf_token=csrf, created_at=now,
+                             expires_at=now + self.settings.session_lifetime_s))
+            name = self._name(s, sid)
+        return Principal(role, sid, name, csrf, token_digest(cookie), "cookie"), cookie
+
+    def logout(self, p: Principal) -> None:
+        if p.session_id:
+            with self._db().begin() as s:
+                s.execute(delete(SessionRow).where(SessionRow.id == p.session_id))
+
+    def create_api_token(self, p: Principal) -> dict[str, Any]:
+        if p.role == "anonymous":
+            raise CourseError(401, (), "sign in first", "unauthorized")
+        token, now = new_token(), self.clock()
+        expires = now + self.settings.api_token_lifetime_s
+        with self._db().begin() as s:
+            s.add(ApiTokenRow(id=token_digest(token), role=p.role, student_id=p.student_id, created_at=now,
+                              expires_at=expires))
+        return {"token": token, "expires_at": _iso(expires)}
+
+    @staticmethod
+    def require_instructor(p: Principal) -> None:
+        if p.role == "anonymous":
+            raise CourseError(401, (), "sign in as the instructor", "unauthorized")
+        if not p.is_instructor:
+            raise CourseError(403, (), "this endpoint is for the instructor", "forbidden")
+
+    # -- roster ---------------------------------------------------------------------
+    def import_roster(self, text: str, reset_codes: bool = False) -> dict[str, Any]:
+        """Add or update the students of a roster CSV; new students (or all, with ``reset_codes``) get a code.
+
+        The codes are returned once, here, and stored hashed.
+        """
+        try:
+            entries = parse_roster(text)
+        except RosterError as exc:
+            raise CourseError(422, ("body",), f"roster: {exc}") from None
+        created = updated = 0
+        out = []
+        now = self.clock()
+        with self._db().begin() as s:
+            for e in entries:
+                row = s.get(StudentRow, e.student_id)
+                code = None
+                if row is None:
+                    code = new_access_code()
+                    s.add(StudentRow(student_id=e.student_id, name=e.name, last_name=e.last_name,
+                                     first_name=e.first_name, email=e.email, code_hash=hash_code(code),
+                                     created_at=now))
+                    created += 1
+                else:
+                    row.name, row.last_name, row.first_name, row.email = e.name, e.last_name, e.first_name, e.email
+                    if reset_codes:
+                        code = new_access_code()
+                        row.code_hash = hash_code(code)
+                        # A new code ends what the old one opened: sessions and API tokens.
+                        s.execute(delete(SessionRow).where(SessionRow.student_id == e.student_id))
+                        s.execute(delete(ApiTokenRow).where(ApiTokenRow.student_id == e.student_id))
+                    updated += 1
+                item = {"student_id": e.student_id, "name": e.name, "last_name": e.last_name,
+                        "first_name": e.first_name, "email": e.email}
+                if code is not None:
+                    item["code"] = code
+                    item["signin_link"] = f"/signin?student={e.student_id}&code={code}"
+                out.append(item)
+        return {"created": created, "updated": updated, "students": out}
+
+    def list_students(self) -> list[dict[str, Any]]:
+        with self._db()() as s:
+            rows = s.scalars(select(StudentRow).order_by(StudentRow.student_id)).all()
+            return [_student_dict(r) for r in rows]
+
+    # -- exercises ------------------------------------------------------------------
+    def _exercise(self, exercise_id: str, loc: tuple[Any, ...] = ("path", "exercise_id")) -> Exercise:
+        try:
+            return load_exercise(exercise_id) if _SAFE_ID.match(exercise_id) else _raise_unknown(exercise_id)
+        except ExerciseNotFound:
+            raise _not_found(loc, f"no exercise {exercise_id!r}; known: {', '.join(self._all_ids())}") from None
+
+    def _all_ids(self) -> list[str]:
+        ex = _examples_module()
+        return list_exercises() + (ex.list_examples() if ex is not None else [])
+
+    def _assignments(self, s: Any) -> list[AssignmentRow]:
+        return list(s.scalars(select(AssignmentRow).order_by(AssignmentRow.created_at, AssignmentRow.id)))
+
+    def _assignment_of(self, s: Any, exercise_id: str) -> Optional[AssignmentRow]:
+        """The (first) assignment an exercise belongs to, or None."""
+        for a in self._assignments(s):
+            if exercise_id in (a.exercises or []):
+                return a
+        return None
+
+    def _past_due(self, a: Optional[AssignmentRow]) -> bool:
+        return a is not None and self.clock() >= a.due_at
+
+    def catalog(self, p: Principal) -> dict[str, Any]:
+        """The exercise list grouped by section; a student's own status per item."""
+        items: list[dict[str, Any]] = []
+        for eid in list_exercises():
+            ex = load_exercise(eid)
+            kind = "programming" if eid == "programming_exercise" else ex.meta.kind
+            items.append({"id": eid, "number": ex.meta.number, "title": ex.meta.title, "section": ex.meta.section,
+                          "kind": kind, "max_score": ex.max_score, "status": None})
+        exm = _examples_module()
+        if exm is not None:
+            for eid in exm.list_examples():
+                try:
+                    meta = exm.load_example(eid).meta
+                except Exception:  # noqa: BLE001 - a broken example must not hide the list
+                    log.exception("example %s could not be loaded", eid)
+                    continue
+                items.append({"id": eid, "number": meta.number, "title": meta.title, "section": meta.section,
+                              "kind": "example", "max_score": None, "status": None})
+        if p.is_student:
+            with self._db()() as s:
+                rows = s.execute(select(SubmissionRow.exercise_id, SubmissionRow.score, SubmissionRow.submitted_at)
+                                 .where(SubmissionRow.student_id == p.student_id)
+                                 .order_by(SubmissionRow.submitted_at)).all()
+            by_ex: dict[str, list[float]] = {}
+            for eid, score, _ in rows:
+                by_ex.setdefault(eid, []).append(score)
+            for it in items:
+                scores = by_ex.get(it["id"])
+                if scores:
+                    it["status"] = {"attempts": len(scores), "best_score": max(scores), "last_score": scores[-1]}
+        sections: dict[str, list[dict[str, Any]]] = {}
+        kind_order = {"example": 0, "exercise": 1, "programming": 2}
+        for it in sorted(items, key=lambda i: (_num_key(i["section"]), kind_order.get(i["kind"], 1),
+                                               _num_key(i["number"]))):
+            sections.setdefault(it.pop("section"), []).append(it)
+        return {"sections": [{"number": sec, "title": SECTION_TITLES.get(sec, ""), "items": its}
+                             for sec, its in sorted(sections.items(), key=lambda kv: _num_key(kv[0]))]}
+
+    def exercise_detail(self, exercise_id: str, p: Principal) -> dict[str, Any]:
+        """Statement (HTML + MathML), starter, required functions and the checks the caller may know about."""
+        exm = _examples_module()
+        if exm is not None and _SAFE_ID.match(exercise_id) and exercise_id in exm.list_examples():
+            e = exm.load_example(exercise_id)
+            m = e.meta
+            return {"id": m.id, "number": m.number, "title": m.title, "section": m.section, "kind": "example",
+                    "statement_html": render_statement(e.statement()), "starter": "", "functions": [],
+                    "checks": [], "hidden": {"count": 0, "points": 0.0}, "max_score": 0.0,
+                    "scenario": e.scenario(), "assignment": None,
+                    "diagram_svg": _diagram(getattr(e, "folder", None))}
+        ex = self._exercise(exercise_id)
+        with self._db()() as s:
+            a = self._assignment_of(s, exercise_id)
+            assignment = self._assignment_view(s, a, exercise_id, p) if a is not None else None
+        due = self._past_due(a) or p.is_instructor
+        shown, hidden_n, hidden_pts = [], 0, 0.0
+        for c in ex.checks:
+            if c.visibility == "visible" or (c.visibility == "after_due_date" and due) or p.is_instructor:
+                shown.append({"name": c.name, "points": float(c.points), "visibility": c.visibility})
+            else:
+                hidden_n += 1
+                hidden_pts += float(c.points)
+        return {"id": ex.id, "number": ex.meta.number, "title": ex.meta.title, "section": ex.meta.section,
+                "kind": "programming" if ex.id == "programming_exercise" else ex.meta.kind,
+                "statement_html": render_statement(ex.statement()), "starter": ex.starter(),
+                "functions": [{"name": f.name, "signature": f.signature, "doc": f.doc} for f in ex.functions],
+                "checks": shown, "hidden": {"count": hidden_n, "points": hidden_pts}, "max_score": ex.max_score,
+                "scenario": None, "assignment": assignment, "diagram_svg": _diagram(ex.folder)}
+
+    def _assignment_view(self, s: Any, a: AssignmentRow, exercise_id: str, p: Principal) -> dict[str, Any]:
+        left = None
+        if a.submission_limit is not None:
+            used = self._count(s, p.student_id, exercise_id) if p.is_student else 0
+            left = max(0, a.submission_limit - used)
+        return {"id": a.id, "title": a.title, "due_at": _iso(a.due_at),
+                "late_policy": {"per_day": a.late_per_day, "max_days": a.late_max_days},
+                "submission_limit": a.submission_limit, "submissions_left": left, "counts": a.counts}
+
+    @staticmethod
+    def _count(s: Any, student_id: Optional[str], exercise_id: str) -> int:
+        return s.scalar(select(func.count()).select_from(SubmissionRow).where(
+            SubmissionRow.student_id == student_id, SubmissionRow.exercise_id == exercise_id)) or 0
+
+    async def _grade(self, ex: Exercise, source: str, only: Optional[list[str]]) -> Report:
+        if self._pool is None:
+            raise CourseError(503, (), "the server is starting or stopping; try again", "unavailable")
+        # Grading blocks for seconds (it waits for the sandboxed processes): a worker thread, not the loop.
+        return await asyncio.wrap_future(self._pool.submit(self.grader, ex, source, only))
+
+    async def run(self, exercise_id: str, source: str, p: Principal) -> dict[str, Any]:
+        """Run the checks the caller may see on ``source``; nothing is recorded."""
+        ex = self._exercise(exercise_id)
+        with self._db()() as s:
+            due = self._past_due(self._assignment_of(s, exercise_id))
+        names = [c.name for c in ex.checks if c.visibility == "visible" or (c.visibility == "after_due_date" and due)]
+        if not names:
+            report = Report(ex.id, ex.meta.title, ())
+        else:
+            report = await self._grade(ex, source, names)
+        return student_report(report, due)
+
+    async def submit(self, exercise_id: str, source: str, p: Principal) -> dict[str, Any]:
+        """Grade all checks and record the submission of a signed-in student; the student view is returned."""
+        if p.role == "anonymous":
+            raise CourseError(401, (), "sign in to submit; anonymous runs are not recorded (use .../run)",
+                              "unauthorized")
+        if not p.is_student:
+            raise CourseError(403, (), "only students submit; the instructor can use .../run", "forbidden")
+        ex = self._exercise(exercise_id)
+        with self._db()() as s:
+            a = self._assignment_of(s, exercise_id)
+            self._check_limit(s, a, p.student_id, exercise_id)
+        submitted_at = self.clock()
+        report = await self._grade(ex, source, None)
+        sub_id = uuid.uuid4().hex
+        with self._db().begin() as s:
+            a = self._assignment_of(s, exercise_id)
+            self._check_limit(s, a, p.student_id, exercise_id)  # again: a parallel submission may have landed
+            s.add(SubmissionRow(id=sub_id, exercise_id=ex.id, student_id=p.student_id, submitted_at=submitted_at,
+                                graded_at=self.clock(), score=report.score, max_score=report.max_score,
+                                source=source, report=_json_report(report), origin="web"))
+        return self.get_submission(sub_id, p)
+
+    @staticmethod
+    def _check_limit(s: Any, a: Optional[AssignmentRow], student_id: Optional[str], exercise_id: str) -> None:
+        if a is not None and a.submission_limit is not None:
+            used = CourseService._count(s, student_id, exercise_id)
+            if used >= a.submission_limit:
+                raise CourseError(409, ("path", "exercise_id"),
+                                  f"the submission limit of {a.submission_limit} for {exercise_id} in assignment "
+                                  f"{a.id!r} has been reached", "conflict")
+
+    def _submission_view(self, s: Any, row: SubmissionRow, full: bool, with_source: bool = True) -> dict[str, Any]:
+        a = self._assignment_of(s, row.exercise_id)
+        late, penalty, days = late_penalty(row.submitted_at, row.score, row.max_score, a)
+        out = {"id": row.id, "exercise_id": row.exercise_id, "student_id": row.student_id,
+               "submitted_at": _iso(row.submitted_at), "late": late, "days_late": days, "penalty": penalty,
+               "raw_score": row.score, "score": round(max(0.0, row.score - penalty), 6),
+               "max_score": row.max_score, "origin": row.origin, "assignment_id": a.id if a is not None else None}
+        if with_source:
+            report = report_from_dict(row.report)
+            out["source"] = row.source
+            out["report"] = (_with_lines(report.to_dict()) if full
+                             else student_report(report, self._past_due(a)))
+        return out
+
+    def get_submission(self, submission_id: str, p: Principal) -> dict[str, Any]:
+        """One submission: its owner sees the student view, the instructor the full report; others 404."""
+        if p.role == "anonymous":
+            raise CourseError(401, (), "sign in to see submissions", "unauthorized")
+        with self._db()() as s:
+            row = s.get(SubmissionRow, submission_id)
+            if row is None or not (p.is_instructor or row.student_id == p.student_id):
+                # The same answer for "not yours" and "does not exist": ids cannot be probed.
+                raise _not_found(("path", "submission_id"), f"no submission {submission_id!r}")
+            return self._submission_view(s, row, full=p.is_instructor)
+
+    def own_submissions(self, exercise_id: str, p: Principal) -> list[dict[str, Any]]:
+        if p.role == "anonymous":
+            raise CourseError(401, (), "sign in to see your submissions", "unauthorized")
+        self._exercise(exercise_id)
+        if not p.is_student:
+            return []
+        with self._db()() as s:
+            rows = s.scalars(select(SubmissionRow).where(SubmissionRow.student_id == p.student_id,
+                                                         SubmissionRow.exercise_id == exercise_id)
+                             .order_by(SubmissionRow.submitted_at.desc())).all()
+            return [self._submission_view(s, r, full=False, with_source=False) for r in rows]
+
+    # -- instructor: submissions and exports ------------------------------------------
+    def student_submissions(self, student_id: str) -> list[dict[str, Any]]:
+        with self._db()() as s:
+            if s.get(StudentRow, student_id) is None and not self._count_any(s, student_id):
+                raise _not_found(("path", "student_id"), f"no student {student_id!r}")
+            rows = s.scalars(select(SubmissionRow).where(SubmissionRow.student_id == student_id)
+                             .order_by(SubmissionRow.submitted_at.desc())).all()
+            return [self._submission_view(s, r, full=True) for r in rows]
+
+    @staticmethod
+    def _count_any(s: Any, student_id: str) -> int:
+        return s.scalar(select(func.count()).select_from(SubmissionRow)
+                        .where(SubmissionRow.student_id == student_id)) or 0
+
+    def export_submission(self, submission_id: str, fmt: str) -> dict[str, Any]:
+        with self._db()() as s:
+            row = s.get(SubmissionRow, submission_id)
+            if row is None:
+                raise _not_found(("path", "submission_id"), f"no submission {submission_id!r}")
+            report = report_from_dict(row.report)
+        if fmt == "gradescope":
+            return to_gradescope(report)
+        if fmt == "prairielearn":
+            return to_prairielearn(report)
+        raise CourseError(422, ("query", "format"), f"format must be gradescope or prairielearn, got {fmt!r}")
+
+    # -- assignments --------------------------------------------------------------------
+    def list_assignments(self) -> list[dict[str, Any]]:
+        with self._db()() as s:
+            return [_assignment_dict(a) for a in self._assignments(s)]
+
+    def _validate_exercises(self, ids: list[str]) -> None:
+        known = set(list_exercises())
+        bad = [e for e in ids if e not in known]
+        if bad:
+            raise CourseError(422, ("body", "exercises"),
+                              f"unknown exercise(s) {bad}; gradable exercises: {', '.join(sorted(known))}")
+
+    def create_assignment(self, data: dict[str, Any]) -> dict[str, Any]:
+        self._validate_exercises(data["exercises"])
+        with self._db()() as s:
+            if s.get(AssignmentRow, data["id"]) is not None:
+                raise CourseError(409, ("body", "id"), f"assignment {data['id']!r} exists; PATCH it", "conflict")
+        row = AssignmentRow(id=data["id"], title=data["title"], exercises=list(data["exercises"]),
+                            due_at=data["due_at"], late_per_day=data["late_per_day"],
+                            late_max_days=data["late_max_days"], submission_limit=data["submission_limit"],
+                            counts=data["counts"], created_at=self.clock())
+        try:
+            with self._db().begin() as s:
+                s.add(row)
+        except IntegrityError:
+            raise CourseError(409, ("body", "id"), f"assignment {data['id']!r} exists; PATCH it", "conflict") from None
+        return _assignment_dict(row)
+
+    def update_assignment(self, assignment_id: str, changes: dict[str, Any]) -> dict[str, Any]:
+        if "exercises" in changes:
+            self._validate_exercises(changes["exercises"])
+        with self._db().begin() as s:
+            row = s.get(AssignmentRow, assignment_id)
+            if row is None:
+                raise _not_found(("path", "assignment_id"), f"no assignment {assignment_id!r}")
+            for k, v in changes.items():
+                setattr(row, k, list(v) if k == "exercises" else v)
+            s.flush()
+            return _assignment_dict(row)
+
+    def delete_assignment(self, assignment_id: str) -> None:
+        with self._db().begin() as s:
+            if s.execute(delete(AssignmentRow).where(AssignmentRow.id == assignment_id)).rowcount != 1:
+                raise _not_found(("path", "assignment_id"), f"no assignment {assignment_id!r}")
+
+    # -- gradebook ----------------------------------------------------------------------
+    def _counted(self, subs: list[Any], a: Optional[AssignmentRow]) -> Optional[tuple[Any, float]]:
+        """The submission that counts (best or last under ``a``) and its penalty; None if there is none."""
+        if not subs:
+            return None
+        scored = [(r, late_penalty(r.submitted_at, r.score, r.max_score, a)[1]) for r in subs]
+        if a is not None and a.counts == "last":
+            return max(scored, key=lambda rp: (rp[0].submitted_at, rp[0].id))
+        # Best: the highest score after penalty; the earliest of equals.
+        return max(scored, key=lambda rp: (rp[0].score - rp[1], -rp[0].submitted_at))
+
+    def gradebook(self) -> dict[str, Any]:
+        """One row per student: per assignment raw_score, late_submission_penalty, score, max_score; per
+        exercise the counted score; and the total."""
+        self.sync_jobs()
+        with self._db()() as s:
+            assignments = self._assignments(s)
+            students = {r.student_id: r for r in s.scalars(select(StudentRow))}
+            subs: dict[tuple[str, str], list[Any]] = {}
+            # Only the columns the grades need: sources and reports stay in the database.
+            for r in s.execute(select(SubmissionRow.id, SubmissionRow.student_id, SubmissionRow.exercise_id,
+                                      SubmissionRow.submitted_at, SubmissionRow.score, SubmissionRow.max_score)):
+                subs.setdefault((r.student_id, r.exercise_id), []).append(r)
+        max_of = {e: load_exercise(e).max_score for e in list_exercises()}
+        exercises: list[str] = []
+        for a in assignments:
+            exercises += [e for e in a.exercises if e not in exercises]
+        exercises += sorted({e for _, e in subs} - set(exercises))
+        primary = {}
+        for a in assignments:
+            for e in a.exercises:
+                primary.setdefault(e, a)
+        ids = sorted(set(students) | {sid for sid, _ in subs})
+        columns = list(GRADEBOOK_FIELDS[:4])
+        for a in assignments:
+            columns += [f"{a.id}:{f}" for f in GRADEBOOK_FIELDS[4:]]
+        columns += exercises + ["total"]
+        rows = []
+        for sid in ids:
+            st = students.get(sid)
+            row: dict[str, Any] = {"student_id": sid, "last_name": st.last_name if st else "",
+                                   "first_name": st.first_name if st else "", "email": st.email if st else ""}
+            for a in assignments:
+                raw = pen = mx = 0.0
+                for e in a.exercises:
+                    got = self._counted(subs.get((sid, e), []), a)
+                    if got is None:
+                        mx += max_of.get(e, 0.0)
+                    else:
+                        raw, pen, mx = raw + got[0].score, pen + got[1], mx + got[0].max_score
+                row[f"{a.id}:raw_score"] = round(raw, 6)
+                row[f"{a.id}:late_submission_penalty"] = round(pen, 6)
+                row[f"{a.id}:score"] = round(max(0.0, raw - pen), 6)
+                row[f"{a.id}:max_score"] = round(mx, 6)
+            total = 0.0
+            for e in exercises:
+                got = self._counted(subs.get((sid, e), []), primary.get(e))
+                val = 0.0 if got is None else round(max(0.0, got[0].score - got[1]), 6)
+                row[e] = val
+                total += val
+            row["total"] = round(total, 6)
+            rows.append(row)
+        return {"columns": columns, "rows": rows}
+
+    def gradebook_csv(self, assignment_id: Optional[str] = None) -> str:
+        """The gradebook as CSV; with ``assignment_id`` exactly the columns of :data:`GRADEBOOK_FIELDS`."""
+        book = self.gradebook()
+        if assignment_id is not None:
+            if f"{assignment_id}:score" not in book["columns"]:
+                raise _not_found(("query", "assignment"), f"no assignment {assignment_id!r}")
+            return write_gradebook({**{k: r[k] for k in GRADEBOOK_FIELDS[:4]},
+                                    **{f: r[f"{assignment_id}:{f}"] for f in GRADEBOOK_FIELDS[4:]}}
+                                   for r in book["rows"])
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=book["columns"], lineterminator="\n")
+        w.writeheader()
+        w.writerows(book["rows"])
+        return buf.getvalue()
+
+    # -- batches, regrades, similarity (functions of app.course.batch / similarity) -------
+    def _need_executor(self) -> Any:
+        if self.executor is None:
+            raise CourseError(503, (), "the job machinery is not running", "unavailable")
+        return self.executor
+
+    def create_batch(self, data: bytes, exercise_id: Optional[str]) -> dict[str, Any]:
+        from app.course import batch
+
+        if exercise_id is not None:
+            self._exercise(exercise_id, ("query", "exercise"))
+        try:
+            entries = batch.parse_zip(data, exercise_id)
+        except ValueError as exc:
+            raise CourseError(422, ("body", "file"), str(exc)) from None
+        if not entries:
+            raise CourseError(422, ("body", "file"), "the zip holds no submissions")
+        known = set(list_exercises())
+        bad = sorted({e.exercise_id for e in entries} - known)
+        if bad:
+            raise CourseError(422, ("body", "file"), f"unknown exercise(s) in the zip: {bad}")
+        bad_ids = sorted({e.student_id for e in entries if not STUDENT_ID.match(e.student_id)})
+        if bad_ids:
+            raise CourseError(422, ("body", "file"), f"invalid student id(s) in the zip: {bad_ids}")
+        try:
+            job_id = batch.submit_batch(self._need_executor(), entries, label=f"batch upload ({len(entries)} files)")
+        except ValueError as exc:
+            raise CourseError(422, ("body", "file"), str(exc)) from None
+        except RuntimeError as exc:  # e.g. the Celery broker is down
+            raise CourseError(503, (), f"the grading workers are not reachable: {exc}", "unavailable") from None
+        with self._db().begin() as s:
+            s.add(CourseJobRow(job_id=job_id, kind="batch", exercise_id=exercise_id, created_at=self.clock()))
+        return {"job_id": job_id, "total": len(entries), "status_url": f"/api/instructor/batches/{job_id}"}
+
+    def regrade(self, exercise_id: str) -> dict[str, Any]:
+        from app.course import batch
+
+        self._exercise(exercise_id)
+        with self._db()() as s:
+            rows = s.scalars(select(SubmissionRow).where(SubmissionRow.exercise_id == exercise_id)
+                             .order_by(SubmissionRow.submitted_at)).all()
+        if not rows:
+            raise CourseError(409, ("path", "exercise_id"), f"{exercise_id} has no submissions to regrade",
+                              "conflict")
+        entries = [batch.BatchEntry(student_id=r.student_id, exercise_id=r.exercise_id, filename=f"{r.id}.py",
+                                    source=r.source, submitted_at=r.submitted_at, submission_id=r.id) for r in rows]
+        try:
+            job_id = batch.regrade(self._need_executor(), entries, label=f"regrade {exercise_id}")
+        except ValueError as exc:
+            raise CourseError(422, ("path", "exercise_id"), str(exc)) from None
+        except RuntimeError as exc:  # e.g. the Celery broker is down
+            raise CourseError(503, (), f"the grading workers are not reachable: {exc}", "unavailable") from None
+        with self._db().begin() as s:
+            s.add(CourseJobRow(job_id=job_id, kind="regrade", exercise_id=exercise_id, created_at=self.clock()))
+        return {"job_id": job_id, "total": len(entries), "status_url": f"/api/instructor/batches/{job_id}"}
+
+    def _course_job(self, job_id: str) -> CourseJobRow:
+        with self._db()() as s:
+            row = s.get(CourseJobRow, job_id)
+        if row is None:
+            raise _not_found(("path", "job_id"), f"no batch or regrade job {job_id!r}")
+        return row
+
+    def batch_status(self, job_id: str) -> dict[str, Any]:
+        cj = self._course_job(job_id)
+        prog = self._need_executor().progress(job_id)
+        if prog is None:
+            raise _not_found(("path", "job_id"), f"no batch or regrade job {job_id!r}")
+        out = {"job_id": job_id, "kind": cj.kind, "exercise_id": cj.exercise_id, "status": prog.status,
+               "done": prog.done, "failed": prog.failed, "total": prog.total, "elapsed_s": prog.elapsed_s,
+               "remaining_s": prog.remaining_s, "error": prog.error}
+        if prog.status in ("done", "cancelled", "failed"):
+            out["recorded"] = self._record_job(cj)
+            out["results"] = self._job_results(job_id)
+        return out
+
+    def cancel_batch(self, job_id: str) -> dict[str, Any]:
+        self._course_job(job_id)
+        if not self._need_executor().cancel(job_id):
+            raise CourseError(409, ("path", "job_id"), f"job {job_id} has already ended", "conflict")
+        return self.batch_status(job_id)
+
+    def _job_results(self, job_id: str) -> list[dict[str, Any]]:
+        from app.course import batch
+
+        out = []
+        for entry, report, status, message in batch.batch_results(self.store, job_id):
+            e = _entry_dict(entry)
+            out.append({"student_id": e.get("student_id"), "exercise_id": e.get("exercise_id"),
+                        "filename": e.get("filename"), "status": status, "message": message,
+                        "score": report.get("score") if report else None,
+                        "max_score": report.get("max_score") if report else None})
+        return out
+
+    def _record_job(self, cj: CourseJobRow) -> int:
+        """Record a finished job's graded items: new submissions (batch) or updated ones (regrade).
+
+        Idempotent: a batch item becomes at most one submission (unique
+        ``(batch_job_id, batch_idx)``), a regrade rewrites the same rows.
+        """
+        from app.course import batch
+
+        results = batch.batch_results(self.store, cj.job_id)
+        n = 0
+        now = self.clock()
+        for idx, (entry, report, status, message) in enumerate(results):
+            if not report:
+                continue
+            e = _entry_dict(entry)
+            if cj.kind == "regrade":
+                sub_id = str(e.get("submission_id") or "")
+                with self._db().begin() as s:
+                    s.execute(update(SubmissionRow).where(SubmissionRow.id == sub_id).values(
+                        report=report, score=float(report["score"]), max_score=float(report["max_score"]),
+                        graded_at=now, regraded=True))
+                n += 1
+                continue
+            try:
+                with self._db().begin() as s:
+                    exists = s.scalar(select(func.count()).select_from(SubmissionRow).where(
+                        SubmissionRow.batch_job_id == cj.job_id, SubmissionRow.batch_idx == idx))
+                    if exists:
+                        continue
+                    s.add(SubmissionRow(id=uuid.uuid4().hex, exercise_id=e["exercise_id"],
+                                        student_id=e["student_id"],
+                                        submitted_at=float(e.get("submitted_at") or cj.created_at), graded_at=now,
+                                        score=float(report["score"]), max_score=float(report["max_score"]),
+                                        source=e.get("source", ""), report=report, origin="batch",
+                                        batch_job_id=cj.job_id, batch_idx=idx))
+                n += 1
+            except IntegrityError:  # recorded meanwhile by a parallel request
+                continue
+        with self._db().begin() as s:
+            row = s.get(CourseJobRow, cj.job_id)
+            if row is not None:
+                row.recorded = max(row.recorded or 0, n)
+        return n
+
+    def sync_jobs(self) -> None:
+        """Record every finished course job (called before the gradebook is computed)."""
+        if self.executor is None or self._session is None:
+            return
+        with self._db()() as s:
+            jobs = list(s.scalars(select(CourseJobRow)))
+        for cj in jobs:
+            prog = self.executor.progress(cj.job_id)
+            if prog is not None and prog.status in ("done", "cancelled", "failed"):
+                try:
+                    self._record_job(cj)
+                except ImportError:
+                    return
+
+    def similarity(self, exercise_id: str, threshold: float) -> dict[str, Any]:
+        """Near-identical pairs among the students' latest submissions of an exercise."""
+        from app.course import similarity
+
+        self._exercise(exercise_id, ("query", "exercise"))
+        self.sync_jobs()
+        with self._db()() as s:
+            rows = s.scalars(select(SubmissionRow).where(SubmissionRow.exercise_id == exercise_id)
+                             .order_by(SubmissionRow.submitted_at)).all()
+        latest = {r.student_id: r for r in rows}  # the last one per student wins
+        sources = {r.id: r.source for r in latest.values()}
+        who = {r.id: r.student_id for r in latest.values()}
+        starter = self._exercise(exercise_id, ("query", "exercise")).starter()
+        pairs = similarity.similarity_pairs(sources, threshold=threshold, starter=starter)
+        return {"exercise_id": exercise_id, "threshold": threshold, "compared": len(sources),
+                "pairs": [{"a": {"submission_id": a, "student_id": who[a]},
+                           "b": {"submission_id": b, "student_id": who[b]}, "similarity": round(float(sim), 4)}
+                          for a, b, sim in pairs]}
+
+
+# -- helpers -----------------------------------------------------------------------------
+_SAFE_ID = re.compile(r"^[A-Za-z0-9_]{1,64}$")
+_DUMMY_HASH = hash_code(new_access_code())
+
+
+def _raise_unknown(exercise_id: str) -> Exercise:
+    raise ExerciseNotFound(exercise_id)
+
+
+def _num_key(number: str) -> tuple:
+    parts = re.findall(r"\d+", number or "")
+    return tuple(int(x) for x in parts) if parts else (10_000,)
+
+
+def _diagram(folder: Any) -> Optional[str]:
+    if folder is None:
+        return None
+    path = Path(folder) / "diagram.svg"
+    return path.read_text() if path.is_file() else None
+
+
+def _json_report(report: Report) -> dict[str, Any]:
+    from app.store.store import _clean
+
+    return _clean(report.to_dict())
+
+
+def _entry_dict(entry: Any) -> dict[str, Any]:
+    if isinstance(entry, dict):
+        return entry
+    return {k: getattr(entry, k, None) for k in ("student_id", "exercise_id", "filename", "source", "submitted_at")}
+
+
+def _student_dict(r: StudentRow) -> dict[str, Any]:
+    return {"student_id": r.student_id, "name": r.name, "last_name": r.last_name, "first_name": r.first_name,
+            "email": r.email}
+
+
+def _assignment_dict(a: AssignmentRow) -> dict[str, Any]:
+    return {"id": a.id, "title": a.title, "exercises": list(a.exercises or []), "due_at": _iso(a.due_at),
+            "late_policy": {"per_day": a.late_per_day, "max_days": a.late_max_days},
+            "submission_limit": a.submission_limit, "counts": a.counts}

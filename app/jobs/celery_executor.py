@@ -1,0 +1,279 @@
+"""A :class:`~app.jobs.JobExecutor` on Celery: job items run by Celery workers on any number of machines.
+
+The store (SQLite for one machine, PostgreSQL for several) stays the one
+source of truth, exactly as with :class:`~app.jobs.LocalJobExecutor`: the
+producer (the web server or the CLI) records the job and its items, then
+sends one small Celery message ``(job_id, idx)`` per item to a Redis queue.
+A worker that receives a message
+
+1. claims the item in the store (``pending`` -> ``running``, atomically; a
+   message whose item is no longer pending -- cancelled, or already done
+   through a duplicate message -- does nothing),
+2. runs the job's task function (``"module:function"``) on the item's
+   payload, read from the store, and
+3. records the outcome with :meth:`Store.finish_item` and closes the job
+   when it was the last item.
+
+So progress, cancellation and results work from any machine that reaches
+the database, and the same grades come out as with the local pool (the
+same task function runs on the same payload). Messages are acknowledged
+late and one at a time per worker process (``task_acks_late``,
+``worker_prefetch_multiplier = 1``), so a worker killed mid-item gets its
+message redelivered rather than lost.
+
+Configuration (environment, read by the producer and the workers alike):
+
+=========================  ==============================  ==========================================
+variable                   default                         meaning
+=========================  ==============================  ==========================================
+LAB_CELERY_BROKER_URL      ``redis://127.0.0.1:6379/0``     the broker
+LAB_CELERY_QUEUE           ``lab-jobs``                     queue the items are sent to / consumed from
+LAB_DATABASE_URL           (as for the server)             the store the workers write to
+LAB_DATABASE_SCHEMA        (as for the server)             its PostgreSQL schema
+=========================  ==============================  ==========================================
+
+Start a worker with::
+
+    celery -A app.jobs.celery_executor:celery_app worker --pool prefork --concurrency 2
+
+Differences from the local pool: a cancelled job's running items finish
+their current work in the worker (their results are then ignored), and
+:meth:`CeleryJobExecutor.shutdown` stops only the producer -- workers keep
+working on the queue. An item whose worker process was killed by the hard
+time limit stays ``running`` until :meth:`CeleryJobExecutor.resume`.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from typing import Any, Mapping, Optional
+
+from celery import Celery
+from celery.exceptions import SoftTimeLimitExceeded
+from sqlalchemy import update
+
+from app.jobs.executor import JobProgress, JobSpec
+from app.jobs.pool import resolve_task
+from app.store import FAILED, PENDING, RUNNING, ItemRecord, Store
+from app.store.models import JobItemRow
+
+__all__ = ["CeleryJobExecutor", "BrokerUnavailable", "celery_app", "make_celery_app", "run_item", "claim_item", "RUN_ITEM",
+           "DEFAULT_BROKER_URL", "DEFAULT_QUEUE"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_BROKER_URL = "redis://127.0.0.1:6379/0"
+DEFAULT_QUEUE = "lab-jobs"
+#: Celery's name of the task that runs one job item.
+RUN_ITEM = "lab.run_item"
+#: Seconds between the soft time limit (an exception in the task) and the hard one (the process is killed).
+HARD_LIMIT_MARGIN_S = 15.0
+
+
+class BrokerUnavailable(RuntimeError):
+    """The items could not be sent to the broker (the job is recorded as failed, with the reason)."""
+
+
+def make_celery_app(broker_url: str | None = None, queue: str | None = None) -> Celery:
+    """A Celery application configured for job items (broker and queue default to the environment)."""
+    app = Celery("lab", broker=broker_url or os.environ.get("LAB_CELERY_BROKER_URL", DEFAULT_BROKER_URL),
+                 set_as_current=False)
+    app.conf.update(
+        task_default_queue=queue or os.environ.get("LAB_CELERY_QUEUE", DEFAULT_QUEUE),
+        task_serializer="json", accept_content=["json"],
+        task_ignore_result=True,  # results go to the store, not to a Celery result backend
+        task_acks_late=True, task_reject_on_worker_lost=True, worker_prefetch_multiplier=1,
+        worker_cancel_long_running_tasks_on_connection_loss=True,
+        broker_connection_retry_on_startup=True,
+        # Sending: a few quick retries, then fail (a web request must not hang on a dead broker).
+        broker_connection_timeout=3.0,
+        task_publish_retry_policy={"max_retries": 2, "interval_start": 0.2, "interval_step": 0.5,
+                                   "interval_max": 1.0},
+        worker_hijack_root_logger=False,
+    )
+    return app
+
+
+#: The application the workers run (``celery -A app.jobs.celery_executor:celery_app worker``).
+celery_app = make_celery_app()
+
+_store_lock = threading.Lock()
+_stores: dict[tuple[int, str, Optional[str]], Store] = {}
+
+
+def _worker_store() -> Store:
+    """The store of this worker process, from LAB_DATABASE_URL / LAB_DATABASE_SCHEMA (one per process)."""
+    from app.settings import Settings
+
+    s = Settings()
+    key = (os.getpid(), s.database_url, s.database_schema)  # a forked child must not share the parent's engine
+    with _store_lock:
+        if key not in _stores:
+            _stores[key] = Store(s.database_url, s.database_schema)
+        return _stores[key]
+
+
+def claim_item(store: Store, job_id: str, idx: int) -> ItemRecord | None:
+    """Mark one pending item running; the item, or None if it was not pending (someone else has it)."""
+    now = time.time()
+    with store.engine.begin() as conn:
+        res = conn.execute(update(JobItemRow)
+                           .where(JobItemRow.job_id == job_id, JobItemRow.idx == idx, JobItemRow.status == PENDING)
+                           .values(status=RUNNING, started_at=now, attempts=JobItemRow.attempts + 1))
+        if res.rowcount != 1:
+            return None
+    return store.item(job_id, idx)
+
+
+def _outcome(result: Any) -> tuple[str, str, Optional[float], Any]:
+    """(status, message, t_stop, metrics) from a task's return value, as the local executor reads it."""
+    if not isinstance(result, Mapping) or not isinstance(result.get("status"), str):
+        return FAILED, f"the task returned {type(result).__name__}, not a mapping with a status", None, None
+    status = result["status"]
+    if status in (PENDING, RUNNING):
+        return FAILED, f"the task returned the non-final status {status!r}", None, None
+    t_stop = result.get("t_stop")
+    return (status, str(result.get("message") or ""),
+            float(t_stop) if isinstance(t_stop, (int, float)) else None, result.get("metrics"))
+
+
+def _maybe_finish(store: Store, job_id: str) -> None:
+    counts = store.count_items(job_id)
+    if counts.get(PENDING, 0) or counts.get(RUNNING, 0):
+        return
+    rec = store.get_job(job_id)
+    if rec is None or rec.status in ("done", "cancelled", "failed"):
+        return
+    if rec.total > 0 and counts.get(FAILED, 0) == rec.total:
+        store.set_status(job_id, "failed", error="every item failed; see the results for why")
+    else:
+        store.set_status(job_id, "done")
+
+
+def execute_item(store: Store, job_id: str, idx: int) -> str:
+    """Claim, run and record one item (what a worker does with one message); what happened, for logs."""
+    job = store.get_job(job_id)
+    if job is None:
+        return "unknown job"
+    if job.status in ("done", "cancelled", "failed"):
+        return f"job {job.status}"
+    item = claim_item(store, job_id, idx)
+    if item is None:
+        return "not pending"
+    if job.status != "running":
+        store.set_status(job_id, "running")
+    try:
+        status, message, t_stop, metrics = _outcome(resolve_task(job.task)(item.payload))
+    except SoftTimeLimitExceeded:
+        status, message, t_stop, metrics = FAILED, "time limit exceeded", None, None
+    except Exception as exc:  # noqa: BLE001 -- reported in the item, as the local pool does
+        status, message, t_stop, metrics = FAILED, f"error: {type(exc).__name__}: {exc}", None, None
+    rec = store.finish_item(job_id, idx, status, message, t_stop, metrics)
+    if rec is not None and rec.done >= rec.total:
+        _maybe_finish(store, job_id)
+    return status
+
+
+@celery_app.task(name=RUN_ITEM)
+def run_item(job_id: str, idx: int) -> str:
+    """Celery task: run item ``idx`` of job ``job_id`` against the worker's store."""
+    return execute_item(_worker_store(), job_id, idx)
+
+
+class CeleryJobExecutor:
+    """:class:`~app.jobs.JobExecutor` whose items run on Celery workers.
+
+    Parameters
+    ----------
+    store
+        Where jobs live; the workers must be configured with the same database
+        (LAB_DATABASE_URL, LAB_DATABASE_SCHEMA).
+    app
+        The Celery application used to send messages (default :data:`celery_app`).
+    queue
+        Queue the items go to (default: the application's default queue).
+    time_limit_s
+        Default wall-clock limit per item (soft limit; the hard one is 15 s later).
+    """
+
+    def __init__(self, store: Store, app: Celery | None = None, queue: str | None = None,
+                 time_limit_s: float | None = None):
+        self.store = store
+        self.app = app or celery_app
+        self.queue = queue or self.app.conf.task_default_queue
+        self.time_limit_s = time_limit_s
+        self._lock = threading.Lock()
+        self._task_ids: dict[str, list[str]] = {}
+
+    def start(self) -> None:
+        """Nothing to start here: the workers are separate processes (``celery ... worker``)."""
+
+    def _send(self, job_id: str, indices: list[int], limit: Optional[float]) -> None:
+        opts: dict[str, Any] = {"queue": self.queue}
+        if limit is not None:
+            opts.update(soft_time_limit=limit, time_limit=limit + HARD_LIMIT_MARGIN_S)
+        ids = []
+        with self.app.producer_or_acquire() as producer:
+            for idx in indices:
+                ids.append(self.app.send_task(RUN_ITEM, args=[job_id, idx], producer=producer, **opts).id)
+        with self._lock:
+            self._task_ids.setdefault(job_id, []).extend(ids)
+
+    def submit(self, spec: JobSpec) -> str:
+        limit = spec.time_limit_s if spec.time_limit_s is not None else self.time_limit_s
+        job_id = self.store.create_job(spec.kind, spec.task, list(spec.items), spec.spec, limit)
+        if not spec.items:
+            self.store.set_status(job_id, "done")
+            return job_id
+        try:
+            self._send(job_id, list(range(len(spec.items))), limit)
+        except Exception as exc:  # the broker is down: the job must not sit "queued" for ever
+            self.store.set_status(job_id, "failed", error=f"could not queue the items: {exc}")
+            raise BrokerUnavailable(f"the Celery broker is unreachable ({type(exc).__name__}: {exc}); "
+                                    "the job was not queued") from exc
+        return job_id
+
+    def progress(self, job_id: str) -> Optional[JobProgress]:
+        rec = self.store.get_job(job_id)
+        return JobProgress.from_record(rec) if rec is not None else None
+
+    def cancel(self, job_id: str) -> bool:
+        """Cancel in the store (workers then skip the job's messages) and revoke the queued messages."""
+        if not self.store.cancel_job(job_id):
+            return False
+        with self._lock:
+            ids = self._task_ids.pop(job_id, [])
+        if ids:
+            try:
+                self.app.control.revoke(ids)  # best effort: the store already makes them no-ops
+            except Exception:  # noqa: BLE001
+                log.warning("could not revoke the messages of job %s", job_id, exc_info=True)
+        return True
+
+    def resume(self) -> list[str]:
+        """Re-queue and re-send the unfinished items of every active job.
+
+        Call it when no worker is still running those items (after the
+        workers were restarted too); an item re-sent while a worker still
+        has it is graded twice but recorded once.
+        """
+        ids = []
+        for job in self.store.active_jobs():
+            self.store.requeue_unfinished(job.id)
+            pending = [it.idx for it in self.store.items(job.id) if it.status == PENDING]
+            if pending:
+                self._send(job.id, pending, job.time_limit_s if job.time_limit_s is not None else self.time_limit_s)
+            else:
+                _maybe_finish(self.store, job.id)
+            ids.append(job.id)
+        if ids:
+            log.info("re-sent the unfinished items of %d job(s): %s", len(ids), ", ".join(ids))
+        return ids
+
+    def shutdown(self) -> None:
+        """Stop sending; the workers keep processing what is queued (they are not ours to stop)."""
+        with self._lock:
+            self._task_ids.clear()
