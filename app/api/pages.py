@@ -2,7 +2,8 @@
 
 ``install_pages(app)`` registers everything:
 
-* ``GET /`` (home / chapter map), ``GET /playground``: HTML pages from ``static/``;
+* ``GET /`` (home / chapter map), ``GET /playground``, ``GET /exercises/{id}``, ``GET /signin``,
+  ``GET /instructor``: HTML pages from ``static/``;
 * ``/static/...``: the app's own CSS and JS modules (only the ``static/`` folder
   is served; never the repository root, so ``solutions/`` stays private);
 * ``GET /vendor/meshcat.js``, ``/vendor/plotly.js``: the viewer bundles shipped
@@ -10,7 +11,10 @@
   :mod:`importlib.resources`, cached for a year; nothing comes from the internet;
 * ``GET /api/chapter``: sections 10.1-10.9 with their examples and exercises;
 * ``POST /api/viz/scene``, ``/api/viz/animation``, ``/api/viz/export``: meshcat
-  commands for a plant, for a run's motion, and a standalone offline HTML page.
+  commands for a plant, for a run's motion, and a standalone offline HTML page;
+* ``POST /api/viz/damping``: the quasi-static damping ratio over the workspace
+  (eq. 10.19, :mod:`app.analysis.poles`) for the playground's heat map;
+  ``POST /api/viz/estimates``: the names of an adaptive law's estimates.
 """
 
 from __future__ import annotations
@@ -21,12 +25,13 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
+import numpy as np
 from fastapi import APIRouter, FastAPI
 from fastapi.responses import FileResponse, HTMLResponse, Response
 from fastapi.staticfiles import StaticFiles
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from app.api.errors import ApiError
+from app.api.errors import ApiError, clean_msg
 from app.dynamics.base import DynamicsError
 from app.sim.scenario import ModelSpec
 
@@ -176,6 +181,22 @@ def playground() -> FileResponse:
     return _page("playground.html")
 
 
+@router.get("/exercises/{exercise_id}", include_in_schema=False)
+def exercise_page(exercise_id: str) -> FileResponse:
+    # one page for every exercise: the page asks /api/exercises/{id} (which says 404 for unknown ids)
+    return _page("exercise.html")
+
+
+@router.get("/signin", include_in_schema=False)
+def signin_page() -> FileResponse:
+    return _page("signin.html")
+
+
+@router.get("/instructor", include_in_schema=False)
+def instructor_page() -> FileResponse:
+    return _page("instructor.html")
+
+
 @router.get("/favicon.ico", include_in_schema=False)
 def favicon() -> FileResponse:
     return FileResponse(STATIC_DIR / "favicon.svg", media_type="image/svg+xml", headers={"Cache-Control": "public, max-age=86400"})
@@ -292,6 +313,133 @@ def viz_export(body: ExportRequest) -> HTMLResponse:
     commands, info = _animation(body)
     page = standalone_html(commands, _meshcat_js(), body.title, info)
     return HTMLResponse(page, headers={"Content-Disposition": 'attachment; filename="animation.html"'})
+
+
+# -- analysis views for the playground ------------------------------------------------------
+
+#: Laws whose gains act on the arm directly (no M(q) in front of the servo law): eq. 10.19 applies.
+_FIXED_GAIN_LAWS = {"pid", "pid_gravity", "pd_gravity", "feedforward"}
+#: Laws that put (an estimate of) M(q) in front of unit-mass gains: the poles of eq. 10.18 everywhere.
+_UNIT_MASS_LAWS = {"computed_torque", "partitioned", "dual_rate_computed_torque", "adaptive_computed_torque",
+                   "approximate_decoupling", "cartesian_decoupling", "dual_rate_cartesian_decoupling"}
+
+
+class ControllerBody(_Body):
+    name: str = Field(description="registered control law, see GET /api/controllers")
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class DampingRequest(_Body):
+    """A plant and a control law whose quasi-static damping is mapped over the workspace."""
+
+    model: ModelSpec
+    controller: ControllerBody
+    points: int = Field(21, ge=3, le=61, description="grid points per varied joint")
+    joints: Optional[list[Annotated[int, Field(ge=0, le=20)]]] = Field(
+        None, min_length=1, max_length=2, description="joints to vary (0-based); default the last two "
+                                                       "(M(q) of the planar arms does not depend on joint 1)")
+
+
+def _no_map(message: str) -> dict[str, Any]:
+    return {"available": False, "message": message, "law": None, "x": None, "y": None, "z": None,
+            "zeta_range": None, "wn_range": None}
+
+
+def _gains(name: str, params: dict[str, Any]) -> tuple[Any, Any]:
+    """(kp, kv) of a law's parameters, with its defaults; kv is kd for pd_gravity, k_cl sets both (eq. 10.18)."""
+    from app.control import CONTROLLERS
+
+    try:
+        cls = CONTROLLERS.get(name)
+    except KeyError as exc:
+        raise ApiError(422, [(("body", "controller", "name"), str(exc))]) from None
+    model_cls = getattr(cls, "Params", None) or getattr(cls, "params_model", None)
+    try:
+        p = model_cls(**params) if model_cls is not None else None
+    except ValidationError as exc:
+        raise ApiError(422, [(("body", "controller", "params", *e["loc"]), clean_msg(e["msg"])) for e in exc.errors()]) from None
+    except ValueError as exc:
+        raise ApiError(422, [(("body", "controller", "params"), str(exc))]) from None
+    kp = getattr(p, "kp", None)
+    kv = getattr(p, "kv", None) if hasattr(p, "kv") else getattr(p, "kd", None)
+    k_cl = getattr(p, "k_cl", None)
+    if k_cl is not None and (kp is None or kv is None):
+        kp, kv = k_cl, 2.0 * float(np.sqrt(k_cl))
+    if kp is None or kv is None:
+        raise ApiError(422, [(("body", "controller", "params"), f"{name} has no position and velocity gains (kp, kv)")])
+    return kp, kv
+
+
+@router.post("/api/viz/damping", tags=["viz"], summary="Quasi-static damping over the workspace (heat map)")
+def viz_damping(body: DampingRequest) -> dict[str, Any]:
+    """The smallest damping ratio of the quasi-static closed-loop poles (eqs. 10.18, 10.19) on a grid of
+    configurations: fixed-gain laws (PID, PD + gravity, feedforward) see their poles move with M(q);
+    computed-torque-like laws keep the damping of eq. 10.18 everywhere.
+
+    Bad gains or joints are a 422. A law the map does not cover (Cartesian-space gains, Slotine-Li,
+    open loop) or a plant whose M(q) is undefined somewhere on the grid gives 200 with
+    ``available: false`` and a ``message`` saying why (the playground asks after every run)."""
+    from app.analysis.poles import configuration_grid, pole_map
+    from app.control import CONTROLLERS
+
+    name = body.controller.name
+    if name in _FIXED_GAIN_LAWS:
+        law = "fixed"
+    elif name in _UNIT_MASS_LAWS:
+        law = "computed_torque"
+    else:
+        if name not in CONTROLLERS.names():
+            raise ApiError(422, [(("body", "controller", "name"), f"unknown control law {name!r}; see GET /api/controllers")])
+        return _no_map(f"the damping map covers the joint-space laws with gains kp, kv "
+                       f"({', '.join(sorted(_FIXED_GAIN_LAWS | _UNIT_MASS_LAWS))}), not {name}")
+    kp, kv = _gains(name, dict(body.controller.params))
+    model = _build(body.model)
+    n = model.n
+    joints = body.joints if body.joints is not None else list(range(max(0, n - 2), n))
+    if any(j >= n for j in joints) or len(set(joints)) != len(joints):
+        raise ApiError(422, [(("body", "joints"), f"give one or two different joints among 0..{n - 1}")])
+    span = (-np.pi, np.pi) if model.angular else (-1.0, 1.0)
+    try:
+        grid = configuration_grid(model, body.points, [span] * n, joints)
+        pm = pole_map(model, grid, kp, kv, law)
+    except (DynamicsError, ValueError) as exc:
+        # not the request's fault: this plant's M(q) is not defined over the whole grid (e.g. sqrt(theta))
+        return _no_map(f"no map for this plant over {span[0]:.3g}..{span[1]:.3g}: {exc}")
+    zmin = pm.damping.min(axis=1)
+    axis_vals = np.linspace(span[0], span[1], body.points).tolist()
+    names = list(getattr(model, "coordinate_names", ()) or [f"q{j + 1}" for j in range(n)])
+    unit = "rad" if model.angular else "m"
+    # configuration_grid varies the joints in order (itertools.product): the last one fastest
+    if len(joints) == 2:
+        z = zmin.reshape(body.points, body.points)  # rows: first joint, columns: second joint
+        x = {"joint": joints[1], "name": names[joints[1]], "unit": unit, "values": axis_vals}
+        y = {"joint": joints[0], "name": names[joints[0]], "unit": unit, "values": axis_vals}
+        zz = z.tolist()
+    else:
+        x = {"joint": joints[0], "name": names[joints[0]], "unit": unit, "values": axis_vals}
+        y = None
+        zz = [zmin.tolist()]
+    lo, hi = pm.damping_range
+    return {"available": True, "message": "", "law": law, "x": x, "y": y, "z": zz, "zeta_range": [lo, hi],
+            "wn_range": [float(pm.natural_frequency.min()), float(pm.natural_frequency.max())]}
+
+
+@router.post("/api/viz/estimates", tags=["viz"], summary="Names of an adaptive law's parameter estimates")
+def viz_estimates(body: dict[str, Any]) -> dict[str, Any]:
+    """For a scenario document whose controller is adaptive (Section 10.9): the names of the entries of
+    its ``theta_hat`` signal, in order; ``names`` is empty for other laws."""
+    from app.sim.scenario import Scenario
+
+    try:
+        built = Scenario.model_validate(body).build()
+    except ValidationError as exc:
+        raise ApiError(422, [(("body", *e["loc"]), clean_msg(e["msg"])) for e in exc.errors()]) from None
+    except ValueError as exc:
+        raise ApiError(422, [(("body",), str(exc).splitlines()[0][:500])]) from None
+    except (DynamicsError, KeyError) as exc:
+        raise ApiError(422, [(("body",), str(exc)[:500])]) from None
+    names = getattr(built.controller, "theta_names", None)
+    return {"names": list(names() if callable(names) else names or [])}
 
 
 def install_pages(app: FastAPI) -> None:

@@ -21,12 +21,56 @@ async function parse(resp) {
 }
 
 export async function getJSON(url) {
-  return parse(await fetch(url, { headers: { accept: "application/json" } }));
+  return parse(await fetch(url, { headers: { accept: "application/json" }, credentials: "same-origin" }));
+}
+
+/** The session's CSRF token: the readable `lab_csrf` cookie (or the one /api/auth/me returned). */
+export function csrfToken() {
+  const m = document.cookie.match(/(?:^|;\s*)lab_csrf=([^;]*)/);
+  return m ? decodeURIComponent(m[1]) : (window.__labCsrf || "");
+}
+
+/** A JSON (or FormData / text) request; state-changing methods carry the X-CSRF-Token header. */
+export async function request(method, url, data, opts = {}) {
+  const headers = { accept: "application/json" };
+  let body;
+  if (data instanceof FormData) body = data;
+  else if (typeof data === "string") { body = data; headers["content-type"] = opts.type || "text/plain"; }
+  else if (data !== undefined) { body = JSON.stringify(data); headers["content-type"] = "application/json"; }
+  if (method !== "GET" && method !== "HEAD") { const t = csrfToken(); if (t) headers["X-CSRF-Token"] = t; }
+  return parse(await fetch(url, { method, headers, body, signal: opts.signal, credentials: "same-origin" }));
 }
 
 export async function postJSON(url, data, opts = {}) {
-  return parse(await fetch(url, { method: "POST", headers: { "content-type": "application/json" },
-    body: JSON.stringify(data), signal: opts.signal }));
+  return request("POST", url, data, opts);
+}
+
+/** Who is signed in: {role: "anonymous"|"student"|"instructor", student_id, name, csrf_token}. */
+export async function whoami() {
+  try {
+    const me = await getJSON("/api/auth/me");
+    if (me && me.csrf_token) window.__labCsrf = me.csrf_token;
+    return me || { role: "anonymous" };
+  } catch {
+    return { role: "anonymous", student_id: null, name: null };
+  }
+}
+
+/** The header's sign-in state: "Signed in as ..." + sign out, or a sign-in link. */
+export function showIdentity(me) {
+  const box = document.getElementById("whoami");
+  if (!box) return;
+  if (me.role === "anonymous") {
+    if (location.pathname === "/signin") { box.replaceChildren(); return; }
+    box.replaceChildren(el("a", { href: `/signin?next=${encodeURIComponent(location.pathname + location.search)}` }, "Sign in"));
+    return;
+  }
+  const who = me.role === "instructor" ? "instructor" : `${me.name || me.student_id} (${me.student_id})`;
+  const out = el("button", { type: "button", class: "link", onclick: async () => {
+    try { await request("POST", "/api/auth/logout", {}); } catch { /* already signed out */ }
+    location.reload();
+  } }, "Sign out");
+  box.replaceChildren(el("span", {}, `Signed in as ${who}`), out);
 }
 
 /** el("div", {class: "x", onclick: f}, child, "text") */

@@ -1,7 +1,7 @@
 // The playground: build a scenario from forms, run it, animate it in 3-D, plot it, compare, share.
 import { ApiError, download, el, getJSON, postJSON } from "./api.js";
 import { fieldFor, fieldsFor, getPath, readFields, readInput, setPath } from "./forms.js";
-import { drawRuns, runCSV } from "./plots.js";
+import { drawDamping, drawRuns, runCSV, setCursor, TIME_PLOTS } from "./plots.js";
 import { View3D } from "./view3d.js";
 
 const $ = (id) => document.getElementById(id);
@@ -238,6 +238,9 @@ function tick() {
     $("time").textContent = `${t.toFixed(2)} s`;
     $("scrub").setAttribute("aria-valuetext", `${t.toFixed(2)} s`);
     $("play").textContent = v.playing ? "Pause" : "Play";
+    // the linked time cursor on the plots, at most ~8 times a second (a relayout per plot is not free)
+    const now = performance.now();
+    if (now - (tick.last || 0) > 120) { tick.last = now; setCursor(t); }
   }
   requestAnimationFrame(tick);
 }
@@ -267,6 +270,16 @@ function redraw() {
   if (!B) return;
   drawRuns(B, $("compare").checked ? A : null);
   showMetrics();
+  // click a time plot: the 3-D view jumps to that time (the cursor follows)
+  for (const id of TIME_PLOTS) {
+    const gd = $(id);
+    if (!gd || !gd.on || gd.dataset.linked) continue;
+    gd.dataset.linked = "1";
+    gd.on("plotly_click", (ev) => {
+      const x = ev && ev.points && ev.points[0] ? Number(ev.points[0].x) : NaN;
+      if (state.view && state.view.duration > 0 && Number.isFinite(x)) { state.view.seek(Math.min(Math.max(x, 0), state.view.duration)); setPlayer(true); }
+    });
+  }
 }
 
 function shareURL(doc) {
@@ -300,7 +313,11 @@ async function run(ev) {
     if (!response.t || !response.t.length) throw new ApiError(0, `the run failed: ${response.message}`, []);
     state.runs.A = state.runs.B;
     state.runs.B = { scenario: doc, response };
+    if (response.signals && response.signals.theta_hat) {
+      try { state.runs.B.thetaNames = (await postJSON("/api/viz/estimates", doc)).names; } catch { /* numbered labels then */ }
+    }
     redraw();
+    mapDamping(false);
     status.className = response.status === "ok" ? "status ok" : "status error";
     status.textContent = response.status === "ok" ? `Done in ${((performance.now() - t0) / 1000).toFixed(1)} s.` : `Run ${response.status}: ${response.message}`;
     history.replaceState(null, "", shareURL(doc));
@@ -323,6 +340,35 @@ async function run(ev) {
     clearInterval(timer);
     btn.disabled = false;
     delete document.body.dataset.running;
+  }
+}
+
+// -- the quasi-static damping map -----------------------------------------------------------------
+async function mapDamping(explicit) {
+  const doc = buildScenario();
+  const status = $("damping-status");
+  status.className = "status";
+  status.replaceChildren(el("span", { class: "spinner", "aria-hidden": "true" }), "Computing…");
+  try {
+    const map = await postJSON("/api/viz/damping", { model: doc.model, controller: doc.controller });
+    if (!map.available) {
+      window.Plotly.purge("plot-damping");
+      $("plot-damping").hidden = true;
+      $("damping-note").textContent = "";
+      status.textContent = map.message;
+      document.body.dataset.damping = "1";
+      return;
+    }
+    $("plot-damping").hidden = false;
+    const B = state.runs.B;
+    const sameRun = B && JSON.stringify(B.scenario.model) === JSON.stringify(doc.model);
+    drawDamping(map, sameRun ? B.response : null, map.law);
+    status.textContent = "";
+    document.body.dataset.damping = "1";
+  } catch (err) {
+    status.className = "status error";
+    status.textContent = err instanceof ApiError ? err.message : `Error: ${err.message}`;
+    if (!explicit) status.textContent = `No damping map: ${status.textContent}`;
   }
 }
 
@@ -353,6 +399,8 @@ async function main() {
   $("compare").addEventListener("change", redraw);
   $("play").addEventListener("click", () => (state.view.playing ? state.view.pause() : state.view.play()));
   $("scrub").addEventListener("input", () => state.view.seek(Number($("scrub").value)));
+  $("damping-run").addEventListener("click", () => mapDamping(true));
+
   $("speed").addEventListener("change", () => { state.view.speed = Number($("speed").value); });
   $("share").addEventListener("click", async () => {
     const url = shareURL(buildScenario());

@@ -69,6 +69,71 @@ export function drawRuns(B, A) {
   } else {
     box.hidden = true;
   }
+
+  // adaptive laws (Section 10.9) record their estimate theta-hat at every tick
+  const abox = document.getElementById("adapt-box");
+  const th = B.response.signals && B.response.signals.theta_hat;
+  if (abox && th && th.length) {
+    abox.hidden = false;
+    const names = (B.thetaNames && B.thetaNames.length ? B.thetaNames : []);
+    const tr = columns(th).map((y, j) => ({ x: t, y, type: "scatter", mode: "lines", name: `${tagB}${names[j] || `theta_hat[${j + 1}]`}`,
+      line: { color: COLORS[j % COLORS.length], width: 2 } }));
+    const thA = A && A.response.signals && A.response.signals.theta_hat;
+    if (thA) columns(thA).forEach((y, j) => tr.push({ x: A.response.t, y, type: "scatter", mode: "lines",
+      name: `A ${(A.thetaNames || [])[j] || `theta_hat[${j + 1}]`}`, line: { color: COLORS[j % COLORS.length], ...aStyle } }));
+    P.react("plot-adapt", tr, layout("estimate"), CONFIG);
+  } else if (abox) {
+    abox.hidden = true;
+  }
+  lastCursor = null;
+}
+
+/** The plots that share the time axis (the linked cursor is drawn on each). */
+export const TIME_PLOTS = ["plot-error", "plot-track", "plot-tau", "plot-signals", "plot-lyap", "plot-adapt"];
+let lastCursor = null;
+
+/** Move the time cursor (a vertical line at t [s]) on every visible time plot. */
+export function setCursor(t) {
+  if (!window.Plotly || lastCursor !== null && Math.abs(t - lastCursor) < 1e-9) return;
+  lastCursor = t;
+  const shape = { type: "line", xref: "x", yref: "paper", x0: t, x1: t, y0: 0, y1: 1, line: { color: "#f0a23a", width: 2 } };
+  for (const id of TIME_PLOTS) {
+    const gd = document.getElementById(id);
+    if (!gd || !gd.data || gd.closest("[hidden]")) continue;
+    window.Plotly.relayout(gd, { shapes: [shape] });
+  }
+}
+
+/**
+ * The quasi-static damping map (from POST /api/viz/damping): smallest damping ratio of the poles
+ * of eq. 10.19 at each configuration, with the run's path in those joints drawn over it.
+ */
+export function drawDamping(map, run, law) {
+  const P = window.Plotly;
+  const x = map.x.values;
+  const unit = map.x.unit;
+  const cs = [[0, "#b3261e"], [0.5, "#f0a23a"], [0.8, "#f6e27a"], [1, "#2a8a5a"]];
+  const traces = [];
+  const title = `smallest damping ratio (${law === "fixed" ? "gains act on the arm directly, eq. 10.19" : "unit-mass gains behind M(q), eq. 10.18"})`;
+  let lay;
+  if (map.y) {
+    traces.push({ type: "heatmap", x, y: map.y.values, z: map.z, zmin: 0, zmax: 1, colorscale: cs,
+      colorbar: { title: { text: "zeta" }, thickness: 12 }, hovertemplate: `${map.x.name} %{x:.2f}<br>${map.y.name} %{y:.2f}<br>zeta %{z:.3f}<extra></extra>` });
+    lay = layout(`${map.y.name} [${unit}]`, { xaxis: { title: { text: `${map.x.name} [${unit}]`, standoff: 4 } } });
+    if (run) {
+      const cols = columns(run.q);
+      const wrap = (v) => v.map((a) => (unit === "rad" ? Math.atan2(Math.sin(a), Math.cos(a)) : a));
+      traces.push({ type: "scatter", mode: "lines", x: wrap(cols[map.x.joint]), y: wrap(cols[map.y.joint]), name: "this run's path",
+        line: { color: "#1d2430", width: 2 } });
+    }
+  } else {
+    traces.push({ type: "scatter", mode: "lines", x, y: map.z[0], name: "smallest zeta", line: { color: COLORS[0], width: 2 } });
+    lay = layout("zeta", { xaxis: { title: { text: `${map.x.name} [${unit}]`, standoff: 4 } }, yaxis: { title: { text: "zeta" }, range: [0, 1.05] } });
+  }
+  lay.legend = { orientation: "h", y: -0.3, yanchor: "top", font: { size: 11 } };
+  P.react("plot-damping", traces, lay, CONFIG);
+  const note = document.getElementById("damping-note");
+  if (note) note.textContent = `${title}; over this grid zeta is ${map.zeta_range[0].toFixed(3)} to ${map.zeta_range[1].toFixed(3)}, natural frequencies ${map.wn_range[0].toFixed(3)} to ${map.wn_range[1].toFixed(3)} rad/s.`;
 }
 
 /** The run's series as CSV: t, then q, qd, q_d, error, tau per joint, then the controller signals. */

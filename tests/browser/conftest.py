@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import socket
 import subprocess
@@ -28,6 +29,10 @@ REPO = Path(__file__).resolve().parents[2]
 #: SwiftShader for WebGL, and no background traffic to unreachable Google services.
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader"]
+
+
+#: The instructor credential of the test server (random per test session).
+INSTRUCTOR_TOKEN = "browser-test-" + secrets.token_hex(16)
 
 
 def _missing_browser() -> str | None:
@@ -61,7 +66,8 @@ def server() -> Iterator[str]:
     _require_browser()
     tmp = tempfile.mkdtemp(prefix="lab-browser-")
     port = _free_port()
-    env = dict(os.environ, LAB_DATABASE_URL=f"sqlite:///{tmp}/lab.db", LAB_WORKERS="2", LAB_RESUME_JOBS="false")
+    env = dict(os.environ, LAB_DATABASE_URL=f"sqlite:///{tmp}/lab.db", LAB_WORKERS="2", LAB_RESUME_JOBS="false",
+               LAB_INSTRUCTOR_TOKEN=INSTRUCTOR_TOKEN, LAB_DATA_DIR=tmp)
     log = open(Path(tmp) / "server.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(port),
                              "--log-level", "warning"], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -136,3 +142,30 @@ def page(browser: object) -> Iterator[object]:
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
+
+
+@pytest.fixture(scope="session")
+def instructor_token() -> str:
+    return INSTRUCTOR_TOKEN
+
+
+@pytest.fixture(scope="session")
+def api_call():
+    """:func:`api` (a plain request to the test server) for tests."""
+    return api
+
+
+def api(server: str, method: str, path: str, body: object = None, *, token: str | None = None,
+        content_type: str = "application/json") -> object:
+    """One request to the test server (Bearer token: no session, no CSRF); the parsed JSON answer."""
+    data = None
+    headers = {"accept": "application/json"}
+    if body is not None:
+        data = body if isinstance(body, bytes) else body.encode() if isinstance(body, str) else json.dumps(body).encode()
+        headers["content-type"] = content_type
+    if token:
+        headers["authorization"] = f"Bearer {token}"
+    req = urllib.request.Request(f"{server}{path}", data=data, headers=headers, method=method)
+    with urllib.request.urlopen(req, timeout=120) as r:
+        text = r.read().decode()
+    return json.loads(text) if text else None

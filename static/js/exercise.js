@@ -1,0 +1,242 @@
+// The exercise page: statement, editor with the student's code, run / submit, the graded report,
+// earlier submissions. Examples (kind "example") get a guided demo that opens the playground.
+import { ApiError, el, getJSON, request, showIdentity, whoami } from "./api.js";
+import { CodeEditor } from "./editor.js";
+import { loadPlotly, reportView } from "./report.js";
+
+const $ = (id) => document.getElementById(id);
+const exerciseId = decodeURIComponent(location.pathname.split("/").filter(Boolean).pop() || "");
+const storeKey = `lab.code.${exerciseId}`;
+const state = { me: { role: "anonymous" }, ex: null, editor: null, busy: false };
+window.labExercise = state; // for the browser tests
+
+function scenarioURL(doc) {
+  const b64 = btoa(unescape(encodeURIComponent(JSON.stringify(doc)))).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "");
+  return `/playground#s=${b64}`;
+}
+
+function fmtDate(iso) {
+  if (!iso) return "";
+  const d = typeof iso === "number" ? new Date(iso * 1000) : new Date(iso);
+  return Number.isNaN(d.getTime()) ? String(iso) : d.toLocaleString();
+}
+
+const pts = (x) => (x === null || x === undefined ? "–" : String(Math.round(Number(x) * 100) / 100));
+
+// -- the statement ---------------------------------------------------------------------------
+function showExercise(ex) {
+  document.title = `Nonlinear Control Lab: ${ex.kind === "example" ? "Example" : "Exercise"} ${ex.number}`;
+  $("title").textContent = `${ex.kind === "example" ? "Example" : /^\d/.test(ex.number) ? "Exercise" : ""} ${ex.number}: ${ex.title}`.trim();
+  $("crumb-section").textContent = ex.section ? `Section ${ex.section}` : "";
+  // statement_html is rendered by the server from the exercise author's Markdown (MathML for the math)
+  $("statement").innerHTML = ex.statement_html || "";
+  if (ex.diagram_svg) { $("diagram").innerHTML = ex.diagram_svg; $("diagram-box").hidden = false; }
+  $("ex-layout").hidden = false;
+  if (ex.kind === "example") { showExample(ex); return; }
+
+  if (ex.functions && ex.functions.length) {
+    $("functions").replaceChildren(...ex.functions.map((f) => el("li", {}, el("code", {}, f.signature || f.name),
+      f.doc ? el("span", { class: "muted" }, ` – ${f.doc}`) : null)));
+    $("functions-box").hidden = false;
+  }
+  const checks = ex.checks || [];
+  $("checks").replaceChildren(...checks.map((c) => el("li", {}, el("span", {}, c.name),
+    el("span", { class: "badge" }, `${pts(c.points)} pt${c.points === 1 ? "" : "s"}`))));
+  const hidden = ex.hidden || { count: 0, points: 0 };
+  $("hidden-note").textContent = hidden.count
+    ? `Plus ${hidden.count} hidden check${hidden.count === 1 ? "" : "s"} (${pts(hidden.points)} points), graded when you submit; their details are not shown.`
+    : "";
+  $("checks-box").hidden = false;
+  const a = ex.assignment;
+  if (a) {
+    const left = a.submissions_left === null || a.submissions_left === undefined ? "no limit on submissions" : `${a.submissions_left} submission${a.submissions_left === 1 ? "" : "s"} left`;
+    $("assignment").textContent = `Assignment "${a.title}": due ${fmtDate(a.due_at)}; ${left}.`;
+  }
+  $("code-box").hidden = false;
+  const saved = localStorage.getItem(storeKey);
+  let saveTimer = null;
+  state.editor = new CodeEditor($("editor"), {
+    id: "code", label: `Python code for ${$("title").textContent}`, describedBy: "code-help", value: saved ?? ex.starter ?? "",
+    onChange: (text) => {
+      clearTimeout(saveTimer);
+      saveTimer = setTimeout(() => {
+        saveTimer = null;
+        try { localStorage.setItem(storeKey, text); $("saved").textContent = "saved in this browser"; } catch { $("saved").textContent = "(could not save in this browser)"; }
+      }, 300);
+    },
+  });
+  // Leaving or reloading the page must not lose the last keystrokes still waiting for the debounce.
+  window.addEventListener("pagehide", () => {
+    if (saveTimer === null) return;
+    clearTimeout(saveTimer);
+    try { localStorage.setItem(storeKey, state.editor.value); } catch { /* storage full or disabled */ }
+  });
+  if (saved !== null && saved !== ex.starter) $("saved").textContent = "restored from this browser";
+  $("run-checks").addEventListener("click", () => grade("run"));
+  $("submit").addEventListener("click", () => grade("submit"));
+  $("reset").addEventListener("click", () => {
+    if (!confirm("Replace your code with the starter code? (Your current code is lost.)")) return;
+    state.editor.value = ex.starter || "";
+    state.editor.markError(null);
+    localStorage.removeItem(storeKey);
+    $("saved").textContent = "starter code restored";
+  });
+  if (state.me.role === "anonymous") {
+    $("submit").setAttribute("aria-describedby", "signin-note");
+    $("submit").after(el("span", { id: "signin-note", class: "muted small" }, "Submitting needs ",
+      el("a", { href: `/signin?next=${encodeURIComponent(location.pathname)}` }, "sign-in"), "."));
+  }
+  if (state.me.role === "student") loadSubmissions();
+}
+
+function showExample(ex) {
+  $("example-box").hidden = false;
+  document.querySelector(".skip").hidden = true; // there is no editor to skip to
+  if (ex.scenario) {
+    $("open-playground").href = scenarioURL(ex.scenario);
+    $("scenario-json").textContent = JSON.stringify(ex.scenario, null, 2);
+  } else {
+    $("open-playground").replaceWith(el("span", { class: "muted" }, "This example has no scenario to run."));
+  }
+}
+
+// -- grading -------------------------------------------------------------------------------
+function setBusy(on, label) {
+  state.busy = on;
+  for (const id of ["run-checks", "submit", "reset"]) $(id).disabled = on;
+  $("report").setAttribute("aria-busy", on ? "true" : "false");
+  document.body.dataset.grading = on ? "1" : "";
+  const status = $("status");
+  clearInterval(state.timer);
+  if (!on) return;
+  const t0 = performance.now();
+  status.className = "status";
+  status.replaceChildren(el("span", { class: "spinner", "aria-hidden": "true" }), `${label}…`);
+  state.timer = setInterval(() => { status.lastChild.textContent = `${label}… ${((performance.now() - t0) / 1000).toFixed(0)} s`; }, 1000);
+}
+
+function showActionError(html) {
+  const box = $("action-error");
+  box.replaceChildren(...html);
+  box.hidden = false;
+}
+
+async function grade(mode) {
+  if (state.busy) return;
+  $("action-error").hidden = true;
+  if (mode === "submit" && state.me.role !== "student") {
+    showActionError(state.me.role === "instructor"
+      ? ["Submissions are made by students; sign in as a student to submit (Run visible checks works for everyone)."]
+      : ["You need to sign in to submit. ", el("a", { href: `/signin?next=${encodeURIComponent(location.pathname)}` }, "Sign in with your access code"),
+         " (your code stays here)."]);
+    $("status").textContent = "";
+    return;
+  }
+  const source = state.editor.value;
+  state.editor.markError(null);
+  setBusy(true, mode === "run" ? "Running the visible checks" : "Grading your submission");
+  try {
+    let report, meta = null;
+    if (mode === "run") {
+      report = await request("POST", `/api/exercises/${encodeURIComponent(exerciseId)}/run`, { source });
+      report = report.report || report;
+    } else {
+      const sub = await request("POST", `/api/exercises/${encodeURIComponent(exerciseId)}/submissions`, { source });
+      report = sub.report;
+      meta = sub;
+    }
+    await showReport(report, { mode, meta });
+    $("status").className = "status ok";
+    $("status").textContent = mode === "run" ? "Visible checks done (not recorded)." : "Submitted and graded.";
+    if (mode === "submit") loadSubmissions();
+  } catch (err) {
+    $("status").className = "status error";
+    $("status").textContent = "";
+    if (err instanceof ApiError && err.status === 401) {
+      showActionError(["Your session has ended: ", el("a", { href: `/signin?next=${encodeURIComponent(location.pathname)}` }, "sign in again"), " to submit."]);
+    } else if (err instanceof ApiError && err.status === 422 && (err.detail || []).some((d) => (d.loc || []).includes("source"))) {
+      showActionError([`Your code: ${err.message}`]);
+      state.editor.focus();
+    } else {
+      showActionError([err instanceof ApiError ? err.message : `Could not reach the server: ${err.message}`]);
+    }
+  } finally {
+    setBusy(false);
+    document.body.dataset.graded = String(Number(document.body.dataset.graded || 0) + 1);
+  }
+}
+
+async function showReport(report, { mode, meta }) {
+  const box = $("report");
+  const view = reportView(report, {
+    mode, meta, hidden: state.ex.hidden,
+    onLine: (n) => { state.editor.markError(n); state.editor.focus(); },
+  });
+  box.replaceChildren(view.node);
+  $("report-box").hidden = false;
+  const errLine = (report.checks || []).map((c) => c.error_line).find((n) => Number.isInteger(n) && n > 0);
+  if (errLine) state.editor.markError(errLine);
+  await view.drawPlots();
+  document.body.dataset.reportScore = String(report.score);
+}
+
+// -- earlier submissions ------------------------------------------------------------------------
+async function loadSubmissions() {
+  $("subs-box").hidden = false;
+  try {
+    const list = await getJSON(`/api/exercises/${encodeURIComponent(exerciseId)}/submissions`);
+    const items = Array.isArray(list) ? list : list.submissions || [];
+    if (!items.length) { $("subs").replaceChildren(el("p", { class: "muted" }, "No submissions yet.")); return; }
+    const rows = items.map((s) => el("tr", {},
+      el("td", {}, fmtDate(s.submitted_at)),
+      el("td", {}, `${pts(s.score)} / ${pts(s.max_score)}`),
+      el("td", {}, s.late ? `late (−${pts(s.penalty)})` : "on time"),
+      el("td", {}, el("button", { type: "button", class: "small", onclick: () => openSubmission(s.id) }, "View"))));
+    $("subs").replaceChildren(el("table", { class: "metrics subs" },
+      el("thead", {}, el("tr", {}, ...["Submitted", "Score", "", ""].map((h) => el("th", { scope: "col" }, h)))),
+      el("tbody", {}, ...rows)));
+  } catch (err) {
+    $("subs").replaceChildren(el("p", { class: "errorbox" }, `Could not load your submissions: ${err.message}`));
+  }
+}
+
+async function openSubmission(id) {
+  try {
+    const s = await getJSON(`/api/submissions/${encodeURIComponent(id)}`);
+    await showReport(s.report, { mode: "view", meta: s });
+    const load = el("button", { type: "button", onclick: () => {
+      if (!confirm("Replace the code in the editor with this submission's code?")) return;
+      state.editor.value = s.source || "";
+      localStorage.setItem(storeKey, state.editor.value);
+    } }, "Load this submission's code into the editor");
+    $("report").prepend(el("p", {}, `Submission of ${fmtDate(s.submitted_at)}. `, load));
+    $("report-box").scrollIntoView({ block: "start" });
+  } catch (err) {
+    showActionError([`Could not open the submission: ${err.message}`]);
+  }
+}
+
+// -- start-up -------------------------------------------------------------------------------------
+async function main() {
+  const [me, ex] = await Promise.all([whoami(), getJSON(`/api/exercises/${encodeURIComponent(exerciseId)}`).catch((e) => e)]);
+  state.me = me;
+  showIdentity(me);
+  if (ex instanceof Error) {
+    $("title").textContent = "Exercise not found";
+    $("load-error").textContent = ex.status === 404 ? `There is no exercise "${exerciseId}". ` : `Could not load the exercise: ${ex.message}`;
+    $("load-error").append(el("a", { href: "/" }, "Back to the chapter map"));
+    $("load-error").hidden = false;
+    return;
+  }
+  state.ex = ex;
+  showExercise(ex);
+  document.body.dataset.readyMs = String(Math.round(performance.now()));
+  document.body.dataset.ready = "1";
+  // plotly (4.8 MB) is fetched after the page is usable, so the first report draws at once
+  setTimeout(() => loadPlotly().catch(() => {}), 50);
+}
+
+main().catch((err) => {
+  $("load-error").textContent = `Could not start the page: ${err.message}`;
+  $("load-error").hidden = false;
+});

@@ -1,0 +1,125 @@
+// A grading report as HTML: the score, one card per check (points, message, plot), hidden checks
+// counted but not revealed. Shared by the exercise page and the instructor pages.
+import { el } from "./api.js";
+
+const COLORS = ["#2f5f98", "#d2691e", "#2a8a5a", "#8e44ad", "#b03a48", "#5d6d7e"];
+let plotlyPromise = null;
+
+/** Load plotly (served from the installed Python package) once, on demand. */
+export function loadPlotly() {
+  if (window.Plotly) return Promise.resolve(window.Plotly);
+  if (!plotlyPromise) {
+    plotlyPromise = new Promise((resolve, reject) => {
+      const s = document.createElement("script");
+      s.src = "/vendor/plotly.js";
+      s.onload = () => resolve(window.Plotly);
+      s.onerror = () => { plotlyPromise = null; reject(new Error("could not load the plotting library")); };
+      document.head.append(s);
+    });
+  }
+  return plotlyPromise;
+}
+
+const num = (x) => (x === null || x === undefined ? "–" : String(Math.round(Number(x) * 100) / 100));
+
+/** The line of the student's file a message names ('line N'), when the check has no error_line. */
+function lineOf(check) {
+  if (Number.isInteger(check.error_line) && check.error_line > 0) return check.error_line;
+  return null;
+}
+
+/** Plot data {t, series: {label: [...]}, title?, x_label?, y_label?} -> plotly traces + layout. */
+export function plotFigure(plot) {
+  let k = 0;
+  const traces = Object.entries(plot.series || {}).map(([name, y]) => {
+    const mine = /^(your|you|student|actual|response)/i.test(name);
+    const color = COLORS[k++ % COLORS.length];
+    return { x: plot.t, y, name, type: "scatter", mode: "lines", line: { color, width: mine ? 2.2 : 1.6, dash: mine ? "solid" : "dash" } };
+  });
+  const layout = { margin: { l: 56, r: 10, t: 8, b: 40 }, height: 260,
+    xaxis: { title: { text: plot.x_label || "t [s]", standoff: 4 }, zeroline: false },
+    yaxis: { title: { text: plot.y_label || "" } },
+    legend: { orientation: "h", y: -0.28, yanchor: "top", font: { size: 11 } },
+    font: { family: "system-ui, sans-serif", size: 12, color: "#1d2430" }, paper_bgcolor: "#fff", plot_bgcolor: "#fbfcfd" };
+  return { traces, layout };
+}
+
+/**
+ * @param report  a report dict (Report.to_dict(), student view or full)
+ * @param opts    {mode: "run"|"submit"|"view"|"instructor", meta?: submission, hidden?: {count, points},
+ *                 onLine?: (n) => void}  onLine: show line n in the editor
+ * @returns {{node: HTMLElement, drawPlots: () => Promise<void>}}
+ */
+export function reportView(report, opts = {}) {
+  const checks = report.checks || [];
+  const full = opts.mode === "instructor";
+  const visible = full ? checks : checks.filter((c) => c.visibility !== "hidden");
+  const hidden = full ? [] : checks.filter((c) => c.visibility === "hidden");
+  const plots = [];
+  const node = el("div", { class: "report", "data-score": report.score, "data-max": report.max_score });
+
+  const meta = opts.meta;
+  const total = el("p", { class: "score" }, el("strong", {}, `Score ${num(report.score)} / ${num(report.max_score)}`));
+  if (opts.mode === "run") total.append(el("span", { class: "muted" }, " (visible checks only; not recorded)"));
+  if (meta && meta.late) total.append(el("span", { class: "badge failed" }, `late: penalty ${num(meta.penalty)}`));
+  if (meta && meta.score !== undefined && meta.score !== report.score) total.append(el("span", { class: "muted" }, ` – counted score ${num(meta.score)}`));
+  if (report.execution_time) total.append(el("span", { class: "muted" }, ` · ${Number(report.execution_time).toFixed(1)} s`));
+  node.append(total);
+  if (report.load_error) {
+    node.append(el("div", { class: "errorbox", role: "alert" }, el("strong", {}, "Your file could not be used: "),
+      el("pre", { class: "msg" }, report.load_error)));
+  }
+
+  const list = el("ol", { class: "checks" });
+  visible.forEach((c, i) => {
+    const status = c.passed ? "passed" : c.points > 0 ? "partial" : "failed";
+    const item = el("li", { class: `check ${status}`, "data-check": c.name },
+      el("div", { class: "check-head" },
+        el("span", { class: `badge ${status}` }, c.passed ? "passed" : c.points > 0 ? "partly" : "failed"),
+        el("strong", { class: "check-name" }, c.name),
+        c.visibility !== "visible" ? el("span", { class: "badge" }, c.visibility) : null,
+        el("span", { class: "check-points" }, `${num(c.points)} / ${num(c.max_points)} pts`)));
+    if (c.message) item.append(el("pre", { class: "msg" }, c.message));
+    const line = lineOf(c);
+    if (line) {
+      item.append(el("p", { class: "err-note" }, `The error is on line ${line} of your code. `,
+        opts.onLine ? el("button", { type: "button", class: "small", onclick: () => opts.onLine(line) }, `Show line ${line}`) : null));
+    }
+    if (c.plot && c.plot.series && Object.keys(c.plot.series).length) {
+      const id = `plot-${Math.random().toString(36).slice(2)}-${i}`;
+      const title = c.plot.title || `${c.name}: your response and the expected one`;
+      item.append(el("figure", { class: "check-plot" }, el("div", { id, class: "gd", role: "img", "aria-label": `plot: ${title}` }),
+        el("figcaption", { class: "muted small" }, title)));
+      plots.push([id, c.plot]);
+    }
+    list.append(item);
+  });
+  node.append(list);
+
+  if (hidden.length) {
+    const got = hidden.reduce((s, c) => s + Number(c.points || 0), 0);
+    const max = hidden.reduce((s, c) => s + Number(c.max_points || 0), 0);
+    const passed = hidden.filter((c) => c.passed).length;
+    node.append(el("p", { class: "hidden-summary", "data-hidden": hidden.length },
+      `Hidden checks: ${passed} of ${hidden.length} passed, ${num(got)} / ${num(max)} points (their details are not shown).`));
+  } else if (opts.mode === "run" && opts.hidden && opts.hidden.count) {
+    node.append(el("p", { class: "hidden-summary muted" },
+      `${opts.hidden.count} hidden check${opts.hidden.count === 1 ? "" : "s"} (${num(opts.hidden.points)} points) run only when you submit.`));
+  }
+
+  async function drawPlots() {
+    if (!plots.length) return;
+    let P;
+    try { P = await loadPlotly(); } catch (e) {
+      for (const [id] of plots) { const d = document.getElementById(id); if (d) d.textContent = e.message; }
+      return;
+    }
+    for (const [id, plot] of plots) {
+      const div = document.getElementById(id);
+      if (!div) continue;
+      const { traces, layout } = plotFigure(plot);
+      await P.newPlot(div, traces, layout, { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"] });
+    }
+  }
+  return { node, drawPlots };
+}
