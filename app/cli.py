@@ -14,6 +14,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from pydantic import ValidationError
 
@@ -95,6 +96,34 @@ class _Progress:
             self.stream.write("\n")
 
 
+def _follow(executor: Any, job_id: str, total: int, pool: Any = None) -> bool:
+    """Show a job's progress until it ends, then shut the executor (and pool) down.
+
+    Returns False when the user pressed Ctrl-C (the job is cancelled first).
+    """
+    bar = _Progress(total)
+    cancelled = False
+    try:
+        while True:
+            p = executor.progress(job_id)
+            assert p is not None
+            bar.update(p.done, p.failed, p.elapsed_s, p.remaining_s)
+            if p.status in ("done", "failed", "cancelled"):
+                break
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        executor.cancel(job_id)
+        cancelled = True
+    finally:
+        bar.close()
+        executor.shutdown()
+        if pool is not None:
+            pool.shutdown()
+    if cancelled:
+        print("cancelled", file=sys.stderr)
+    return not cancelled
+
+
 def _sweep(args: argparse.Namespace) -> int:
     import tempfile
 
@@ -132,24 +161,8 @@ def _sweep(args: argparse.Namespace) -> int:
         executor.start()
         job_id = executor.submit(JobSpec("sweep", SWEEP_RUN_TASK, [(r.params, {"scenario": r.scenario}) for r in runs],
                                          spec=request.model_dump(mode="json", exclude_unset=True)))
-        bar = _Progress(len(runs))
-        try:
-            while True:
-                p = executor.progress(job_id)
-                assert p is not None
-                bar.update(p.done, p.failed, p.elapsed_s, p.remaining_s)
-                if p.status in ("done", "failed", "cancelled"):
-                    break
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            executor.cancel(job_id)
-            bar.close()
-            print("cancelled", file=sys.stderr)
+        if not _follow(executor, job_id, len(runs), pool):
             return 130
-        finally:
-            executor.shutdown()
-            pool.shutdown()
-        bar.close()
         items = store.items(job_id)
         store.close()
     if args.out and args.out.endswith(".json"):
@@ -246,25 +259,8 @@ def _grade_batch(args: argparse.Namespace) -> int:
             executor.shutdown()
             store.close()
             return 1
-        bar = _Progress(len(entries))
-        try:
-            while True:
-                p = executor.progress(job_id)
-                assert p is not None
-                bar.update(p.done, p.failed, p.elapsed_s, p.remaining_s)
-                if p.status in ("done", "failed", "cancelled"):
-                    break
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            executor.cancel(job_id)
-            bar.close()
-            print("cancelled", file=sys.stderr)
+        if not _follow(executor, job_id, len(entries), pool):
             return 130
-        finally:
-            executor.shutdown()
-            if pool is not None:
-                pool.shutdown()
-        bar.close()
         results = batch_results(store, job_id)
         store.close()
     failed = [f"{e['filename']}: {status}: {message}" for e, r, status, message in results if r is None]

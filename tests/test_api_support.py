@@ -101,3 +101,34 @@ def postgres_url() -> str | None:
         except Exception:
             continue
     return None
+
+
+def postgres_url_or_skip() -> str:
+    """:func:`postgres_url`, else skip the test -- or fail it under CI=true, where the server must be there."""
+    import pytest
+
+    url = postgres_url()
+    if url is None:
+        reason = ("PostgreSQL is not reachable at 127.0.0.1:5432 (database test, user postgres or root; "
+                  "or set LAB_TEST_POSTGRES_URL)")
+        if os.environ.get("CI") == "true":
+            pytest.fail(reason + " -- required under CI")
+        pytest.skip(reason)
+    return url
+
+
+@contextlib.contextmanager
+def fresh_schema(url: str, prefix: str = "lab_test") -> Iterator[str]:
+    """The name of a PostgreSQL schema no other run uses, dropped with everything in it afterwards."""
+    import uuid
+
+    import sqlalchemy
+
+    schema = f"{prefix}_{uuid.uuid4().hex[:12]}"
+    try:
+        yield schema
+    finally:
+        engine = sqlalchemy.create_engine(url)
+        with engine.begin() as conn:
+            conn.execute(sqlalchemy.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
+        engine.dispose()

@@ -12,21 +12,18 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import time
-import uuid
 import zipfile
 from pathlib import Path
 
 import pytest
-import sqlalchemy
 
 from app.course.batch import (GRADED, BatchEntry, BatchError, batch_progress, batch_results, entries_from_job,
                               gradebook_rows, parse_zip, regrade, report_from_dict, scan_dir, submit_batch, wait)
 from app.grading import grade
 from app.jobs import JobExecutor, LocalJobExecutor, LocalProcessPool
 from app.store import Store
-from test_api_support import postgres_url
+from test_api_support import fresh_schema, postgres_url_or_skip
 
 ROOT = Path(__file__).resolve().parents[1]
 EX = "exercise_10_18"
@@ -69,29 +66,15 @@ def expected() -> dict[str, dict]:
     return out
 
 
-def _pg_url_or_skip() -> str:
-    url = postgres_url()
-    if url is None:
-        reason = "PostgreSQL is not reachable at 127.0.0.1:5432 (database test; or set LAB_TEST_POSTGRES_URL)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(reason + " -- required under CI")
-        pytest.skip(reason)
-    return url
-
-
 @pytest.fixture(params=["sqlite", "postgresql"])
 def backend(request, tmp_path):
     """(url, schema) of an empty database (the pattern of tests/test_store.py)."""
     if request.param == "sqlite":
         yield f"sqlite:///{tmp_path}/store.db", None
         return
-    url = _pg_url_or_skip()
-    schema = f"lab_test_{uuid.uuid4().hex[:12]}"
-    yield url, schema
-    engine = sqlalchemy.create_engine(url)
-    with engine.begin() as conn:
-        conn.execute(sqlalchemy.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
-    engine.dispose()
+    url = postgres_url_or_skip()
+    with fresh_schema(url) as schema:
+        yield url, schema
 
 
 def _store(url: str, schema: str | None = None) -> Store:

@@ -19,12 +19,11 @@ import uuid
 from pathlib import Path
 
 import pytest
-import sqlalchemy
 
 from app.course.batch import GRADED, batch_results, submit_batch, wait
 from app.jobs import JobExecutor, LocalJobExecutor, LocalProcessPool
 from app.store import Store
-from test_api_support import postgres_url
+from test_api_support import fresh_schema, postgres_url
 from test_batch import comparable, make_entries
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,12 +52,8 @@ def database(tmp_path_factory):
             pytest.fail("PostgreSQL is not reachable at 127.0.0.1:5432 -- required under CI")
         yield f"sqlite:///{tmp_path_factory.mktemp('celery')}/lab.db", None
         return
-    schema = f"lab_test_{uuid.uuid4().hex[:12]}"
-    yield url, schema
-    engine = sqlalchemy.create_engine(url)
-    with engine.begin() as conn:
-        conn.execute(sqlalchemy.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
-    engine.dispose()
+    with fresh_schema(url) as schema:
+        yield url, schema
 
 
 class Workers:
@@ -216,3 +211,44 @@ def test_unreachable_broker_fails_the_job_with_a_reason():
     (job,) = store.list_jobs()
     assert job.status == "failed" and "could not queue the items" in job.error
     assert executor.progress(job.id).status == "failed"
+
+
+def test_the_server_sends_batches_to_celery_workers(cluster, database, tmp_path, monkeypatch):
+    """LAB_GRADING_BACKEND=celery: a zip uploaded to the instructor API is graded by the workers and recorded."""
+    import io
+    import zipfile
+
+    import app.jobs.celery_executor as celery_executor
+    from app.grading import load_exercise
+    from test_api_support import ROOT, client_for, settings_for
+
+    store, app, workers = cluster
+    monkeypatch.setattr(celery_executor, "celery_app", app)  # the server's default app, on the private queue
+    ex = "exercise_10_18"
+    files = {f"s{i}/{ex}.py": (ROOT / "solutions" / f"{ex}.py").read_text() for i in range(3)}
+    files["s3/" + ex + ".py"] = "def broken(:\n"
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for name, text in files.items():
+            z.writestr(name, text)
+    token = "instructor-secret-for-celery-test"
+    settings = settings_for(tmp_path, database_url=database[0], database_schema=database[1], workers=1,
+                            grading_backend="celery", instructor_token=token, resume_jobs=False)
+    before = _task_counts(app, workers)
+    with client_for(settings) as c:
+        inst = {"Authorization": f"Bearer {token}"}
+        r = c.post("/api/instructor/batches", headers=inst,
+                   files={"file": ("class.zip", buf.getvalue(), "application/zip")})
+        assert r.status_code == 202, r.text
+        url = f"/api/instructor/batches/{r.json()['job_id']}"
+        deadline = time.monotonic() + 180
+        while (status := c.get(url, headers=inst).json())["status"] not in ("done", "failed", "cancelled"):
+            assert time.monotonic() < deadline, status
+            time.sleep(0.2)
+        assert status["status"] == "done" and status["done"] == 4, status
+        scores = {x["student_id"]: x["score"] for x in status["results"]}
+        full = load_exercise(ex).max_score
+        assert scores == {"s0": full, "s1": full, "s2": full, "s3": 0.0}, scores
+        assert status["recorded"] == 4
+    after = _task_counts(app, workers)
+    assert sum(after.values()) - sum(before.values()) == 4  # the Celery workers did the grading

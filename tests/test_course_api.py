@@ -13,10 +13,8 @@ import csv
 import io
 import json
 import math
-import os
 import re
 import stat
-import uuid
 from pathlib import Path
 
 import pytest
@@ -28,7 +26,7 @@ from app.grading import Report, load_exercise
 from app.grading.report import CheckResult
 from app.store.course_models import (ApiTokenRow, AssignmentRow, CourseJobRow, SessionRow, StudentRow,
                                      SubmissionRow)
-from test_api_support import ROOT, client_for, postgres_url, settings_for
+from test_api_support import ROOT, client_for, fresh_schema, postgres_url_or_skip, settings_for
 
 EX = "exercise_10_10"  # 12 points: 4 + 2 + 4 visible, 2 hidden
 EX2 = "exercise_10_1"  # 12 points
@@ -68,34 +66,18 @@ def fake_grader(ex, source: str, only):
     return Report(ex.id, ex.meta.title, tuple(out), 0.01)
 
 
-def _pg_url_or_skip() -> str:
-    url = postgres_url()
-    if url is None:
-        reason = "PostgreSQL is not reachable at 127.0.0.1:5432 (database test)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(reason + " -- required under CI")
-        pytest.skip(reason)
-    return url
-
-
 @pytest.fixture(scope="module", params=["sqlite", "postgresql"])
 def app_client(request, tmp_path_factory):
     tmp = tmp_path_factory.mktemp(f"course_{request.param}")
-    schema = None
+    common = dict(workers=1, instructor_token=None, login_max_failures_per_client=12)
     if request.param == "sqlite":
-        settings = settings_for(tmp, workers=1, instructor_token=None, login_max_failures_per_client=12)
-    else:
-        url = _pg_url_or_skip()
-        schema = f"lab_course_{uuid.uuid4().hex[:12]}"
-        settings = settings_for(tmp, workers=1, database_url=url, database_schema=schema, data_dir=str(tmp),
-                                instructor_token=None, login_max_failures_per_client=12)
-    with client_for(settings) as client:
-        yield client, tmp
-    if schema is not None:
-        engine = sqlalchemy.create_engine(settings.database_url)
-        with engine.begin() as conn:
-            conn.execute(sqlalchemy.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
-        engine.dispose()
+        with client_for(settings_for(tmp, **common)) as client:
+            yield client, tmp
+        return
+    url = postgres_url_or_skip()
+    with fresh_schema(url, "lab_course") as schema:
+        with client_for(settings_for(tmp, database_url=url, database_schema=schema, data_dir=str(tmp), **common)) as client:
+            yield client, tmp
 
 
 class Course:

@@ -9,26 +9,12 @@ where it is a failure.
 from __future__ import annotations
 
 import math
-import os
 import time
-import uuid
 
 import pytest
-import sqlalchemy
 
 from app.store import Store
-from test_api_support import client_for, exercise, postgres_url, settings_for, wait_job
-
-
-def _pg_url_or_skip() -> str:
-    url = postgres_url()
-    if url is None:
-        reason = ("PostgreSQL is not reachable at 127.0.0.1:5432 (database test, user postgres or root; "
-                  "or set LAB_TEST_POSTGRES_URL)")
-        if os.environ.get("CI") == "true":
-            pytest.fail(reason + " -- required under CI")
-        pytest.skip(reason)
-    return url
+from test_api_support import client_for, exercise, fresh_schema, postgres_url_or_skip, settings_for, wait_job
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -37,13 +23,9 @@ def backend(request, tmp_path):
     if request.param == "sqlite":
         yield f"sqlite:///{tmp_path}/store.db", None
         return
-    url = _pg_url_or_skip()
-    schema = f"lab_test_{uuid.uuid4().hex[:12]}"
-    yield url, schema
-    engine = sqlalchemy.create_engine(url)
-    with engine.begin() as conn:
-        conn.execute(sqlalchemy.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
-    engine.dispose()
+    url = postgres_url_or_skip()
+    with fresh_schema(url) as schema:
+        yield url, schema
 
 
 @pytest.fixture

@@ -166,6 +166,26 @@ def _settle(plant: Model, t: float, q: np.ndarray, qd: np.ndarray, v_before: np.
         qd[stuck] = 0.0
 
 
+def controller_command(controller: Controller, tk: float, qm: np.ndarray, qdm: np.ndarray, q_d: np.ndarray,
+                       qd_d: np.ndarray, qdd_d: np.ndarray, n: int) -> tuple[np.ndarray | None, str]:
+    """One call of the control law at tick time ``tk`` on the measured state.
+
+    Returns the torque command, or ``None`` and the reason (the run then stops
+    with status ``controller_error``): the law raised, or did not return ``n``
+    finite torques. The law gets copies of the state so it cannot change the plant's.
+    """
+    try:
+        cmd = np.asarray(controller(tk, qm.copy(), qdm.copy(), q_d, qd_d, qdd_d), dtype=float)
+    except DynamicsError as exc:
+        return None, f"controller failed at t = {tk:.6g} s: {exc}"
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+        return None, f"controller failed at t = {tk:.6g} s: {type(exc).__name__}: {exc}"
+    if cmd.shape != (n,) or not np.all(np.isfinite(cmd)):
+        return None, (f"controller returned {cmd.tolist() if cmd.size <= 12 else cmd.shape} at t = {tk:.6g} s; "
+                      f"expected {n} finite torques")
+    return cmd, ""
+
+
 def simulate(
     plant: Model,
     controller: Controller,
@@ -272,19 +292,9 @@ def simulate(
             qdm = qd + std_qd * rng.standard_normal(n)
         else:
             qm, qdm = q, qd
-        try:
-            cmd = np.asarray(controller(tk, qm.copy(), qdm.copy(), q_d[k], qd_d[k], qdd_d[k]), dtype=float)
-        except DynamicsError as exc:
-            status, message = "controller_error", f"controller failed at t = {tk:.6g} s: {exc}"
-        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            status, message = "controller_error", f"controller failed at t = {tk:.6g} s: {type(exc).__name__}: {exc}"
-        else:
-            if cmd.shape != (n,) or not np.all(np.isfinite(cmd)):
-                status = "controller_error"
-                message = (f"controller returned {cmd.tolist() if cmd.size <= 12 else cmd.shape} at t = {tk:.6g} s; "
-                           f"expected {n} finite torques")
-        if status != "ok":
-            last, t_stop = k - 1, tk
+        cmd, message = controller_command(controller, tk, qm, qdm, q_d[k], qd_d[k], qdd_d[k], n)
+        if cmd is None:
+            status, last, t_stop = "controller_error", k - 1, tk
             break
         tau = pending if computation_delay else cmd
         if computation_delay:

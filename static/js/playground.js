@@ -1,5 +1,5 @@
 // The playground: build a scenario from forms, run it, animate it in 3-D, plot it, compare, share.
-import { ApiError, download, el, getJSON, postJSON } from "./api.js";
+import { ApiError, download, el, getJSON, postJSON, showIdentity, whoami } from "./api.js";
 import { fieldFor, fieldsFor, getPath, readFields, readInput, setPath } from "./forms.js";
 import { drawDamping, drawRuns, runCSV, setCursor, TIME_PLOTS } from "./plots.js";
 import { View3D } from "./view3d.js";
@@ -374,6 +374,7 @@ async function mapDamping(explicit) {
 
 // -- start-up -------------------------------------------------------------------------------
 async function main() {
+  whoami().then(showIdentity);  // the header's sign-in state; the playground itself needs no sign-in
   const [models, controllers, trajectories, presets] = await Promise.all(
     ["/api/models", "/api/controllers", "/api/trajectories", "/api/presets"].map(getJSON));
   Object.assign(state, { models, controllers, trajectories, presets });

@@ -22,12 +22,12 @@ from typing import Any
 import numpy as np
 
 from app.control.base import Controller
-from app.dynamics.base import DynamicsError, Model, as_vector
+from app.dynamics.base import Model, as_vector
 from app.sim.fast.controllers import CONTROLLER_CODES
 from app.sim.fast.engine import _SIMULATE_OPTIONS, _disturbance_samples, _plant_message
 from app.sim.fast.kernels import RUNNERS
 from app.sim.fast.models import model_code, pack_model
-from app.sim.simulator import SimResult
+from app.sim.simulator import SimResult, controller_command
 
 __all__ = ["supports_plant", "simulate_hybrid"]
 
@@ -153,19 +153,9 @@ def simulate_hybrid(
             qdm = qd + std_qd * rng.standard_normal(n)
         else:
             qm, qdm = q, qd
-        try:
-            cmd = np.asarray(controller(tk, qm.copy(), qdm.copy(), q_d[k], qd_d[k], qdd_d[k]), dtype=float)
-        except DynamicsError as exc:
-            status, message = "controller_error", f"controller failed at t = {tk:.6g} s: {exc}"
-        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            status, message = "controller_error", f"controller failed at t = {tk:.6g} s: {type(exc).__name__}: {exc}"
-        else:
-            if cmd.shape != (n,) or not np.all(np.isfinite(cmd)):
-                status = "controller_error"
-                message = (f"controller returned {cmd.tolist() if cmd.size <= 12 else cmd.shape} at t = {tk:.6g} s; "
-                           f"expected {n} finite torques")
-        if status != "ok":
-            last, t_stop = k - 1, tk
+        cmd, message = controller_command(controller, tk, qm, qdm, q_d[k], qd_d[k], qdd_d[k], n)
+        if cmd is None:
+            status, last, t_stop = "controller_error", k - 1, tk
             break
         tau = pending if computation_delay else cmd
         if computation_delay:
