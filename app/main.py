@@ -12,6 +12,7 @@ from contextlib import asynccontextmanager
 from typing import Any, AsyncIterator
 
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 
 from app.api.errors import install_error_handlers
 from app.api.exercise_routes import install_course
@@ -55,7 +56,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             course.stop()
             services.stop()
 
-    app = FastAPI(title="Nonlinear Control Lab", version=_version(), description=_DESCRIPTION, lifespan=lifespan)
+    # FastAPIOffline: the /docs and /redoc pages with Swagger UI / ReDoc served from the installed package,
+    # not from a CDN (a classroom may be offline).
+    app = FastAPIOffline(title="Nonlinear Control Lab", version=_version(), description=_DESCRIPTION,
+                         lifespan=lifespan)
     app.state.settings = settings
     app.state.services = services
     install_error_handlers(app)

@@ -77,6 +77,18 @@ def test_openapi_documents_every_endpoint_with_examples(client):
     assert client.get("/docs").status_code == 200
 
 
+@pytest.mark.parametrize("page", ["/docs", "/redoc"])
+def test_api_docs_pages_load_nothing_from_the_internet(client, page):
+    """Swagger UI and ReDoc come from the installed fastapi-offline package: an offline classroom can read them."""
+    import re
+
+    html = client.get(page).text
+    refs = re.findall(r'(?:src|href)=["\']([^"\']+)', html) + re.findall(r"url: *['\"]([^'\"]+)", html)
+    assert refs and not re.search(r"https?://", html), refs
+    for ref in refs:
+        assert client.get(ref).status_code == 200, ref
+
+
 # -- simulations -------------------------------------------------------------------------------
 
 def test_programming_exercise_response(client):
