@@ -594,3 +594,25 @@ def test_rate_limit_window_slides():
     assert lim.retry_after("k") == 0.0
     lim.fail("k")
     assert lim.retry_after("k") == pytest.approx(9.5)
+
+
+def test_reports_are_stored_compressed_and_read_back_unchanged(tmp_path):
+    """A report (mostly plot data) is kept zlib-compressed: a class's database stays a fraction of its JSON size."""
+    from app.store import Store
+
+    store = Store(f"sqlite:///{tmp_path}/c.db")
+    store.create_all()
+    t = [i / 199 for i in range(200)]
+    report = {"score": 1.0, "max_score": 2.0, "checks": [{"name": f"c{k}", "plot": {"t": t, "series": {
+        "your error": [math.exp(-5 * x) * (1 + 0.001 * k) for x in t]}}} for k in range(8)]}
+    row = SubmissionRow(id="s-1", exercise_id="exercise_10_10", student_id="a", submitted_at=0.0, graded_at=0.0,
+                        score=1.0, max_score=2.0, source="x = 1\n", report=report)
+    with store._session() as s:
+        s.add(row)
+        s.commit()
+    with store.engine.connect() as conn:
+        raw = conn.execute(sqlalchemy.text("select report from submissions")).scalar_one()
+    assert len(raw) < len(json.dumps(report)) / 2
+    with store._session() as s:
+        assert s.get(SubmissionRow, "s-1").report == report
+    store.close()

@@ -9,14 +9,38 @@ tokens SHA-256 digests of the random value the client holds.
 
 from __future__ import annotations
 
+import json
+import zlib
 from typing import Any, Optional
 
-from sqlalchemy import JSON, Boolean, Float, Index, Integer, String, Text, UniqueConstraint
+from sqlalchemy import JSON, Boolean, Float, Index, Integer, LargeBinary, String, Text, UniqueConstraint
+from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import Mapped, mapped_column
+from sqlalchemy.types import TypeDecorator
 
 from app.store.models import Base
 
-__all__ = ["StudentRow", "SessionRow", "ApiTokenRow", "AssignmentRow", "SubmissionRow", "CourseJobRow"]
+__all__ = ["CompressedJSON", "StudentRow", "SessionRow", "ApiTokenRow", "AssignmentRow", "SubmissionRow", "CourseJobRow"]
+
+
+class CompressedJSON(TypeDecorator):
+    """JSON stored zlib-compressed (a BLOB / bytea): graded reports are mostly plot data.
+
+    A report of the programming exercise is about 157 kB of JSON and 46 kB
+    compressed; a class of 500 students x 20 exercises x 10 submissions would
+    otherwise need several GB of SQLite file.
+    """
+
+    impl = LargeBinary
+    cache_ok = True
+
+    def process_bind_param(self, value: Any, dialect: Dialect) -> bytes | None:
+        if value is None:
+            return None
+        return zlib.compress(json.dumps(value, separators=(",", ":")).encode(), 6)
+
+    def process_result_value(self, value: bytes | None, dialect: Dialect) -> Any:
+        return None if value is None else json.loads(zlib.decompress(value))
 
 
 class StudentRow(Base):
@@ -90,7 +114,7 @@ class SubmissionRow(Base):
     score: Mapped[float] = mapped_column(Float)
     max_score: Mapped[float] = mapped_column(Float)
     source: Mapped[str] = mapped_column(Text)
-    report: Mapped[Any] = mapped_column(JSON)
+    report: Mapped[Any] = mapped_column(CompressedJSON)
     origin: Mapped[str] = mapped_column(String(16), default="web")
     batch_job_id: Mapped[Optional[str]] = mapped_column(String(36), nullable=True)
     batch_idx: Mapped[Optional[int]] = mapped_column(Integer, nullable=True)
