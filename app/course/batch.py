@@ -41,7 +41,7 @@ from typing import Any, Iterable, Mapping, Optional, Sequence
 
 from app.grading.exercise import list_exercises, load_exercise
 from app.grading.grade import MAX_SOURCE_BYTES
-from app.grading.report import CheckResult, Report
+from app.grading.report import Report
 
 __all__ = ["BatchEntry", "BatchError", "GRADING_TASK", "GRADED", "parse_zip", "scan_dir", "submit_batch",
            "regrade", "batch_results", "batch_progress", "entries_from_job", "grade_entry_task",
@@ -416,11 +416,8 @@ def grade_entry_task(payload: Mapping[str, Any]) -> dict[str, Any]:
             "metrics": {"report": report.to_dict()}}
 
 
-def report_from_dict(d: Mapping[str, Any]) -> Report:
-    """A :class:`Report` back from :meth:`Report.to_dict` (as stored in the job's items)."""
-    fields = CheckResult.__dataclass_fields__
-    checks = tuple(CheckResult(**{k: v for k, v in c.items() if k in fields}) for c in d["checks"])
-    return Report(d["exercise_id"], d["title"], checks, float(d.get("execution_time") or 0.0), d.get("load_error"))
+#: The report back from its stored dict form (:meth:`Report.from_dict`).
+report_from_dict = Report.from_dict
 
 
 def batch_results(store: Any, job_id: str) -> list[tuple[dict[str, Any], Optional[dict[str, Any]], str, str]]:

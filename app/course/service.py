@@ -50,12 +50,11 @@ from app.course.auth import (STUDENT_ID, RateLimiter, RosterError, hash_code, in
 from app.course.render import render_statement
 from app.grading import Exercise, ExerciseNotFound, Report, grade, list_exercises, load_exercise
 from app.grading.export import GRADEBOOK_FIELDS, to_gradescope, to_prairielearn, write_gradebook
-from app.grading.report import CheckResult
 from app.settings import Settings
 from app.store.course_models import (ApiTokenRow, AssignmentRow, CourseJobRow, SessionRow, StudentRow,
                                      SubmissionRow)
 
-__all__ = ["CourseService", "CourseError", "Principal", "ANONYMOUS", "SECTION_TITLES", "report_from_dict",
+__all__ = ["CourseService", "CourseError", "Principal", "ANONYMOUS", "SECTION_TITLES",
            "error_line", "late_penalty", "Grader", "student_report"]
 
 log = logging.getLogger("app.course")
@@ -144,12 +143,6 @@ def student_report(report: Report, after_due_date: bool) -> dict[str, Any]:
     return _with_lines(d)
 
 
-def report_from_dict(d: dict[str, Any]) -> Report:
-    """Rebuild a :class:`Report` from its :meth:`Report.to_dict` form (as stored)."""
-    fields = CheckResult.__dataclass_fields__
-    checks = tuple(CheckResult(**{k: v for k, v in c.items() if k in fields}) for c in d.get("checks", []))
-    return Report(d["exercise_id"], d.get("title", ""), checks, float(d.get("execution_time") or 0.0),
-                  d.get("load_error"))
 
 
 def late_penalty(submitted_at: float, score: float, max_score: float, assignment: Optional[AssignmentRow]
@@ -564,7 +557,7 @@ class CourseService:
                "raw_score": row.score, "score": round(max(0.0, row.score - penalty), 6),
                "max_score": row.max_score, "origin": row.origin, "assignment_id": a.id if a is not None else None}
         if with_source:
-            report = report_from_dict(row.report)
+            report = Report.from_dict(row.report)
             out["source"] = row.source
             out["report"] = (_with_lines(report.to_dict()) if full
                              else student_report(report, self._past_due(a)))
@@ -612,7 +605,7 @@ class CourseService:
             row = s.get(SubmissionRow, submission_id)
             if row is None:
                 raise _not_found(("path", "submission_id"), f"no submission {submission_id!r}")
-            report = report_from_dict(row.report)
+            report = Report.from_dict(row.report)
         if fmt == "gradescope":
             return to_gradescope(report)
         if fmt == "prairielearn":

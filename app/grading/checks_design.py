@@ -41,7 +41,7 @@ from typing import Any, Literal, Optional
 import numpy as np
 from pydantic import Field, field_validator
 
-import app.grading.checks as _checks
+import app.grading.check_base as _checks
 from app.analysis.plausibility import check_plausibility
 from app.analysis.sensitivity import computed_torque_sensitivity, sinusoid_for_speed
 from app.control.base import ControllerParams, servo_law
@@ -51,8 +51,9 @@ from app.control.computed_torque import ComputedTorque
 from app.control.dual_rate import DualRateComputedTorque
 from app.dynamics import get_model
 from app.dynamics.base import Model
-from app.grading.checks import Range, RunCase, _Check, _Spec
+from app.grading.check_base import Range, RunCase, _Check, _Spec
 from app.grading.expr import Term, diagnose_terms
+from app.grading.references import simulate_trusted
 from app.grading.report import CheckResult
 from app.grading.runner import Session, StudentTimeout
 from app.sim.simulator import SimResult, simulate
@@ -351,19 +352,18 @@ def _trajectory_doc(spec: dict[str, Any], params: dict[str, Any]) -> dict[str, A
 
 
 def _run_cartesian_damped(check: CartesianDampedCheck, ctx: Any) -> CheckResult:
-    C = _checks
-    kp, kv = C._student_gains(ctx, [], 2)
+    kp, kv = _checks._student_gains(ctx, [], 2)
     w = math.sqrt(check.k_cl)
     passed, notes, plot, first, devs, nearest = 0, [], None, None, [], []
     for k, case in enumerate(check.cases):
-        label = C._case_label(case, k)
+        label = _checks._case_label(case, k)
         plant, params = _arm(ctx, {**check.params, **case.params})
         ctrl = StudentCartesian(plant, ctx.session, ctx.deadline, kp, kv, _arm_args(params),
                                 call_timeout=ctx.call_timeout)
-        res = C.simulate_trusted(ctx.exercise.meta.model, params, {"name": "partitioned"},
+        res = simulate_trusted(ctx.exercise.meta.model, params, {"name": "partitioned"},
                                  _trajectory_doc(case.trajectory, params), q0=case.q0, qd0=case.qd0,
                                  duration=case.duration, disturbance=case.disturbance, controller_obj=ctrl)
-        stop = C._run_failed(res)
+        stop = _checks._run_failed(res)
         if stop:
             notes.append(f"{label}: {stop}")
             continue
@@ -374,7 +374,7 @@ def _run_cartesian_damped(check: CartesianDampedCheck, ctx: Any) -> CheckResult:
         # comes nearer has left the critically damped path, and the message says where it went.
         near_note = (f"; the arm came near a singular configuration (|sin theta2| = {near:.2g})"
                      if near < check.min_sin_theta2 else "")
-        expect = C.expected_critically_damped(t, e[0], ed[0], w)
+        expect = _checks.expected_critically_damped(t, e[0], ed[0], w)
         if first is None:
             first = (label, t, e, expect)
         dev = np.abs(e - expect)
@@ -382,7 +382,7 @@ def _run_cartesian_damped(check: CartesianDampedCheck, ctx: Any) -> CheckResult:
         worst = float(dev.max())
         devs.append(worst)
         nearest.append(near)
-        over = C._overshoot(e, e[0])
+        over = _checks._overshoot(e, e[0])
         kt, j = np.unravel_index(int(np.argmax(dev)), dev.shape)
         comp = "xy"[j]
         if worst <= tol:

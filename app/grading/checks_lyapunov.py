@@ -45,15 +45,15 @@ from scipy.optimize import minimize
 from app.control.base import Controller, ControllerParams
 from app.dynamics import get_model
 from app.dynamics.base import Model
-import app.grading.checks as _checks
-from app.grading.checks import _Check, _Spec
+import app.grading.check_base as _checks
+from app.grading.check_base import _Check, _Spec
 from app.grading.controllers import StudentControlLaw
 from app.grading.expr import Term, diagnose_terms
 from app.grading.references import simulate_trusted
 from app.grading.report import CheckResult
 
 if TYPE_CHECKING:
-    from app.grading.checks import Context
+    from app.grading.check_base import Context
 
 __all__ = ["LAWS", "LyapunovControlLawCheck", "LyapunovPositiveCheck", "LyapunovDecreaseCheck",
            "LyapunovRunsCheck", "LyapunovRateCheck", "LyapunovConvergesCheck", "LYAPUNOV_CHECK_TYPES",

@@ -88,7 +88,7 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
             return run_one(check, session)
         except StudentCodeError as exc:
             return CheckResult(check.name, check.type, 0.0, check.points, False, str(exc), check.visibility,
-                               details={"reason": exc.reason})
+                               details={"reason": exc.kind})
 
     # Checks that only evaluate functions share one process, run in order; every simulating
     # check gets its own process, so a hang or crash there cannot spoil another check. The

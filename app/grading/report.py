@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Literal
+from typing import Any, Literal, Mapping
 
 __all__ = ["Visibility", "CheckResult", "Report"]
 
@@ -77,6 +77,14 @@ class Report:
                 c = replace(c, message=f"{'passed' if c.passed else 'failed'} ({note})", plot=None, details={})
             out.append(c)
         return replace(self, checks=tuple(out))
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Report":
+        """The report back from its :meth:`to_dict` form (as stored); unknown check fields are ignored."""
+        fields = CheckResult.__dataclass_fields__
+        checks = tuple(CheckResult(**{k: v for k, v in c.items() if k in fields}) for c in d.get("checks", []))
+        return cls(d["exercise_id"], d.get("title", ""), checks, float(d.get("execution_time") or 0.0),
+                   d.get("load_error"))
 
     def to_dict(self) -> dict[str, Any]:
         return {"exercise_id": self.exercise_id, "title": self.title, "score": self.score,

@@ -43,6 +43,9 @@ from typing import Any, Protocol, Sequence
 
 import numpy as np
 
+from app.sandbox.errors import (BadReturnValue, MissingFunction, SubmissionCrashed, SubmissionError,
+                                SubmissionTimeout)
+
 __all__ = ["StudentCodeError", "StudentException", "StudentTimeout", "StudentBadOutput", "StudentCrashed",
            "Session", "Runner", "SubprocessRunner", "SubprocessSession", "SandboxAdapter", "default_runner",
            "check_output"]
@@ -50,38 +53,20 @@ __all__ = ["StudentCodeError", "StudentException", "StudentTimeout", "StudentBad
 _WORKER = Path(__file__).with_name("_worker.py")
 
 
-class StudentCodeError(ValueError):
-    """The student's code failed; ``str(exc)`` is the message shown to the student.
+# One hierarchy for both runners: the grader's names for the sandbox's failure classes. ``str(exc)``
+# (== ``exc.reason``) is the message for the student, ``exc.kind`` the short code reports record
+# ("exception", "timeout", "bad_output", "crashed", "missing"). They are ValueErrors, so that the
+# simulator's controller-error handling ends a run cleanly when a student controller fails inside it.
+StudentCodeError = SubmissionError
+StudentException = SubmissionError  # the student's function (or module) raised
+StudentTimeout = SubmissionTimeout  # did not answer in time and was killed
+StudentBadOutput = BadReturnValue  # wrong shape, not a number, NaN or inf
+StudentCrashed = SubmissionCrashed  # the process died (memory limit, os._exit, segfault ...)
 
-    A ValueError so that the simulator's controller-error handling stops a
-    run cleanly when a student controller fails inside it.
-    """
-
-    reason = "error"
-
-
-class StudentException(StudentCodeError):
-    """The student's function (or module) raised an exception."""
-
-    reason = "exception"
-
-
-class StudentTimeout(StudentCodeError):
-    """The student's code did not answer in time and was killed."""
-
-    reason = "timeout"
-
-
-class StudentBadOutput(StudentCodeError):
-    """The function returned the wrong shape, a non-number, NaN or inf."""
-
-    reason = "bad_output"
-
-
-class StudentCrashed(StudentCodeError):
-    """The student's process died (memory limit, os._exit, segfault ...)."""
-
-    reason = "crashed"
+#: The class names a failure shows up under in a simulator message ("...: SubmissionTimeout: ..."),
+#: as a regular-expression alternation, so the grader can strip them from what the student reads.
+STUDENT_ERROR_NAMES = "|".join(sorted({c.__name__ for c in (SubmissionError, SubmissionTimeout, SubmissionCrashed,
+                                                          BadReturnValue, MissingFunction)}))
 
 
 class Session(Protocol):
@@ -313,46 +298,11 @@ class SubprocessRunner:
         return SubprocessSession(source, timeout=t, memory_bytes=self.memory_bytes, cpu_seconds=self.cpu_seconds)
 
 
-class _SandboxSession:
-    """A :class:`app.sandbox.SandboxRunner` seen through the :class:`Session` protocol.
-
-    The sandbox raises its own ``SubmissionError`` family; the grader speaks
-    :class:`StudentCodeError`, so errors are translated (same messages). The
-    two families are not merged because their ``reason`` differs: the
-    sandbox's is the message for the student, the grader's is the short code
-    ("timeout", "bad_output", ...) that ``grade.py`` and ``checks.py`` record;
-    the sandbox's code is its ``kind``, which the translation maps.
-    """
-
-    def __init__(self, inner: Any, errors: dict[str, type[StudentCodeError]], base: type[Exception]):
-        self._inner, self._errors, self._base = inner, errors, base
-        self.defined = list(inner.defined)
-
-    def _translate(self, exc: Exception) -> StudentCodeError:
-        cls = self._errors.get(getattr(exc, "kind", ""), StudentException)
-        return cls(str(exc))
-
-    def call(self, name: str, *args: np.ndarray | float, expect_shape: Sequence[int] | None = None,
-             timeout: float | None = None) -> np.ndarray:
-        try:
-            return self._inner.call(name, *args, expect_shape=expect_shape, timeout=timeout)
-        except self._base as exc:
-            raise self._translate(exc) from None
-
-    def call_many(self, names: Sequence[str], *args: np.ndarray | float,
-                  expect_shapes: Sequence[Sequence[int] | None] | None = None,
-                  timeout: float | None = None) -> list[np.ndarray]:
-        try:
-            return self._inner.call_many(names, *args, expect_shapes=expect_shapes, timeout=timeout)
-        except self._base as exc:
-            raise self._translate(exc) from None
-
-    def close(self) -> None:
-        self._inner.close()
-
-
 class SandboxAdapter:
     """The project's sandbox (:mod:`app.sandbox`, OS-level confinement) as a grading :class:`Runner`.
+
+    Its sessions already speak the :class:`Session` protocol and raise the
+    same error classes, so nothing is translated.
 
     Parameters
     ----------
@@ -361,22 +311,16 @@ class SandboxAdapter:
     """
 
     def __init__(self, limits: Any = None):
-        from app.sandbox import (BadReturnValue, MissingFunction, SandboxSessionRunner, SubmissionCrashed,
-                                 SubmissionError, SubmissionTimeout)
+        from app.sandbox import SandboxSessionRunner
 
         self._runner = SandboxSessionRunner(limits)
-        self._base = SubmissionError
-        self._errors = {SubmissionTimeout.kind: StudentTimeout, SubmissionCrashed.kind: StudentCrashed,
-                        BadReturnValue.kind: StudentBadOutput, MissingFunction.kind: StudentException,
-                        SubmissionError.kind: StudentException}
 
-    def start(self, source: str, timeout: float | None = None) -> _SandboxSession:
+    def start(self, source: str, timeout: float | None = None) -> Session:
         try:
-            inner = self._runner.start(source, timeout=timeout)
-        except self._base as exc:
-            cls = self._errors.get(getattr(exc, "kind", ""), StudentException)
-            raise cls(f"your file could not be loaded: {exc}") from None
-        return _SandboxSession(inner, self._errors, self._base)
+            return self._runner.start(source, timeout=timeout)
+        except SubmissionError as exc:
+            raise type(exc)(f"your file could not be loaded: {exc}", function=exc.function,
+                            student_traceback=exc.student_traceback, line=exc.line, exc_type=exc.exc_type) from None
 
 
 def default_runner() -> Runner:

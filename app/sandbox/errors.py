@@ -4,11 +4,12 @@ Two families, because a grader must treat them differently:
 
 * :class:`SubmissionError` and its subclasses: the student's code failed
   (exception, bad return value, timeout, crash). The grader turns them into a
-  failing check whose message is ``str(error)`` (== ``error.reason``). They
-  are ValueErrors, like ``app.grading.runner.StudentCodeError``, so that the
-  simulator's controller-error handling ends a run cleanly when a sandboxed
-  controller fails; ``kind`` holds the same short codes as that module
-  ("exception", "timeout", "bad_output", "crashed", "missing").
+  failing check whose message is ``str(error)`` (== ``error.reason``) and
+  records ``kind`` ("exception", "timeout", "bad_output", "crashed",
+  "missing"). The grader's stand-in runner raises the same classes (under the
+  names ``app.grading.runner.StudentCodeError``, ``StudentTimeout``, ...).
+  They are ValueErrors, so that the simulator's controller-error handling
+  ends a run cleanly when a sandboxed controller fails.
 * :class:`SandboxError`: the sandbox itself could not run (bwrap missing when
   required, worker failed to start for a reason unrelated to the submission).
   Not the student's fault: report "could not grade", do not score it zero.
