@@ -291,7 +291,7 @@ def test_server_uses_the_compiled_loop_once_warm(tmp_path, monkeypatch):
     from app.api.service import FastPathWarmer
 
     client_for, exercise, settings_for = _api()
-    monkeypatch.setattr(FastPathWarmer, "command", [sys.executable, "-m", "app.sim.fast.warm", "three_link_arm"])
+    monkeypatch.setattr(FastPathWarmer, "command", [sys.executable, "-m", "app.api.warm", "three_link_arm"])
     with client_for(settings_for(tmp_path, workers=1)) as c:
         warmer = c.app.state.services.warmer
         deadline = time.monotonic() + 900  # a cold cache compiles the loop first (seconds to minutes)

@@ -38,9 +38,9 @@ class FastPathWarmer:
     """Prepares the compiled loop (app.sim.fast) in the background, without delaying start-up or any request.
 
     :meth:`start` returns at once; a thread then (1) checks in a child
-    process (``python -m app.sim.fast.warm --check``) which models' loops load
+    process (``python -m app.api.warm --check``) which models' loops load
     from numba's disk cache without compiling; (2) if some do not, runs
-    ``python -m app.sim.fast.warm`` in a child process at low priority, which
+    ``python -m app.api.warm`` in a child process at low priority, which
     compiles them into the cache (seconds to minutes per model, depending on
     the load), and checks again; (3) has every pool worker load the ready
     ones (a pool task queued after any waiting requests). Until then
@@ -49,7 +49,7 @@ class FastPathWarmer:
     """
 
     #: The child processes' command; ``--check`` is appended for step (2).
-    command: list[str] = [sys.executable, "-m", "app.sim.fast.warm", "--nice", "10"]
+    command: list[str] = [sys.executable, "-m", "app.api.warm", "--nice", "10"]
     #: Longest a step may take before the fast path is given up for this server's life [s].
     timeout_s: float = 1800.0
 

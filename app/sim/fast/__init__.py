@@ -8,7 +8,7 @@ path is tested against it (tests/test_fast_path.py). :func:`supports` says
 whether a combination can use it; :func:`warm_up` compiles or loads the
 disk-cached machine code ahead of the first request, :func:`is_ready` /
 :func:`preload` check or load it without ever compiling (``python -m
-app.sim.fast.warm`` does both in a separate process for the server).
+app.api.warm`` does both in a separate process for the server).
 :mod:`app.sim.fast.hybrid` runs any other controller (a student's, a
 subclass) in Python around the compiled plant.
 """

@@ -1,6 +1,6 @@
 """Warm numba's disk cache of the compiled loops, in a process of its own.
 
-``python -m app.sim.fast.warm [MODEL ...]`` compiles (or loads) the loops of
+``python -m app.api.warm [MODEL ...]`` compiles (or loads) the loops of
 the models (default :data:`app.sim.fast.WARM_UP_MODELS`) and prints the
 seconds per model as JSON; ``--check`` instead loads them from the disk
 cache without compiling and prints which are ready. The server runs the

@@ -1,0 +1,63 @@
+"""The layering of docs/architecture.md, checked on the source: each package imports only earlier ones.
+
+dynamics -> control -> sim -> analysis -> sandbox -> grading -> store / jobs -> course -> viz / api -> main / cli.
+A violation (say the simulator importing the grader) would let a numerical layer depend on files, the
+database or student code; this test names the import that breaks the order.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+APP = Path(__file__).resolve().parents[1] / "app"
+
+#: Rank of each top-level part of app/: a module may import parts of a lower rank only.
+RANK = {"registry": 0, "dynamics": 1, "control": 2, "sim": 3, "analysis": 4, "sandbox": 5, "grading": 6,
+        "settings": 7, "store": 7, "jobs": 8, "course": 9, "viz": 10, "api": 11, "main": 12, "cli": 13,
+        "__main__": 14}
+#: The numerical layers: no printing (output belongs to the layers that talk to people).
+PURE = {"dynamics", "control", "sim", "analysis"}
+
+
+def _part(path: Path) -> str:
+    rel = path.relative_to(APP)
+    return rel.parts[0] if len(rel.parts) > 1 else rel.stem
+
+
+def _imports(tree: ast.AST) -> list[tuple[int, str]]:
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").startswith("app."):
+            out.append((node.lineno, node.module.split(".")[1]))
+        elif isinstance(node, ast.Import):
+            out += [(node.lineno, a.name.split(".")[1]) for a in node.names if a.name.startswith("app.")]
+    return out
+
+
+def test_every_part_has_a_rank():
+    parts = {_part(p) for p in APP.rglob("*.py")} - {"__init__"}
+    assert parts <= set(RANK), f"give these parts a rank in RANK: {sorted(parts - set(RANK))}"
+
+
+def test_packages_import_only_earlier_layers():
+    bad = []
+    for path in sorted(APP.rglob("*.py")):
+        part = _part(path)
+        if part == "__init__":
+            continue
+        for line, target in _imports(ast.parse(path.read_text())):
+            if target != part and RANK.get(target, 99) >= RANK[part]:
+                bad.append(f"{path.relative_to(APP.parent)}:{line} ({part}) imports app.{target}")
+    assert not bad, "imports against the layer order:\n" + "\n".join(bad)
+
+
+def test_numerical_layers_do_not_print():
+    bad = []
+    for path in sorted(APP.rglob("*.py")):
+        if _part(path) not in PURE:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
+                bad.append(f"{path.relative_to(APP.parent)}:{node.lineno}")
+    assert not bad, "print() in a numerical layer:\n" + "\n".join(bad)
