@@ -12,6 +12,7 @@ from contextlib import asynccontextmanager
 from typing import Any, AsyncIterator
 
 from fastapi import FastAPI
+from fastapi.middleware.gzip import GZipMiddleware
 from fastapi_offline import FastAPIOffline
 
 from app.api.errors import install_error_handlers
@@ -66,6 +67,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(router)
     course = install_course(app, settings)
     install_pages(app)
+    # Compressed answers for clients that ask (every browser): plotly's bundle is 4.8 MB, 1.6 MB gzipped,
+    # which matters on a classroom's shared Wi-Fi; level 3 costs a 150 kB simulation response 3.5 ms
+    # (to 58 kB), level 6 would cost 9 ms for 54 kB.
+    app.add_middleware(GZipMiddleware, minimum_size=2048, compresslevel=3)
     app.add_middleware(BodyGuard, max_bytes=settings.max_request_bytes)
     logging.getLogger("app").setLevel(logging.INFO)
     return app

@@ -77,6 +77,15 @@ def test_openapi_documents_every_endpoint_with_examples(client):
     assert client.get("/docs").status_code == 200
 
 
+def test_large_answers_are_gzipped_for_clients_that_ask(client):
+    """plotly's 4.8 MB bundle and a simulation's JSON travel compressed (a classroom's Wi-Fi is shared)."""
+    r = client.get("/vendor/plotly.js", headers={"accept-encoding": "gzip"})
+    assert r.status_code == 200 and r.headers["content-encoding"] == "gzip"
+    assert r.num_bytes_downloaded < 0.4 * len(r.content)  # content is decompressed; the wire carried less
+    r = client.get("/vendor/plotly.js", headers={"accept-encoding": "identity"})
+    assert "content-encoding" not in r.headers
+
+
 @pytest.mark.parametrize("page", ["/docs", "/redoc"])
 def test_api_docs_pages_load_nothing_from_the_internet(client, page):
     """Swagger UI and ReDoc come from the installed fastapi-offline package: an offline classroom can read them."""
