@@ -28,18 +28,31 @@ function lineOf(check) {
   return null;
 }
 
-/** Plot data {t, series: {label: [...]}, title?, x_label?, y_label?} -> plotly traces + layout. */
+/** Plot data {t, series: {label: [...]}, title?, x_label?, y_label?} -> plotly traces + layout.
+ *
+ * One colour per joint ("... (joint N)"), one line style per kind of curve: the student's response
+ * solid, the first other kind (expected response, reference law) dashed, a further one dotted. The
+ * figure grows with the legend, so a legend of many entries never covers the curves. */
 export function plotFigure(plot) {
+  const kinds = [];
   let k = 0;
   const traces = Object.entries(plot.series || {}).map(([name, y]) => {
-    const mine = /^(your|you|student|actual|response)/i.test(name);
-    const color = COLORS[k++ % COLORS.length];
-    return { x: plot.t, y, name, type: "scatter", mode: "lines", line: { color, width: mine ? 2.2 : 1.6, dash: mine ? "solid" : "dash" } };
+    const m = /^(.*?)\s*\(joint (\d+)\)$/.exec(name);
+    const kind = m ? m[1] : name;
+    const mine = /^(your|you|student|actual|response)/i.test(kind);
+    if (!mine && !kinds.includes(kind)) kinds.push(kind);
+    const color = COLORS[(m ? Number(m[2]) - 1 : k++) % COLORS.length];
+    const dash = mine ? "solid" : ["dash", "dot", "dashdot"][kinds.indexOf(kind) % 3];
+    return { x: plot.t, y, name, type: "scatter", mode: "lines", line: { color, width: mine ? 2.2 : 1.6, dash } };
   });
-  const layout = { margin: { l: 56, r: 10, t: 8, b: 40 }, height: 260,
+  // legend rows: plotly lays a horizontal legend out in columns as wide as its widest entry
+  // (its sample line plus ~6.2 px a character) across ~560 px
+  const widest = Math.max(0, ...traces.map((tr) => 44 + 6.2 * tr.name.length));
+  const rows = traces.length ? Math.ceil(traces.length / Math.max(1, Math.floor(560 / widest))) : 0;
+  const layout = { margin: { l: 56, r: 10, t: 8, b: 52 + 20 * rows }, height: 230 + 20 * rows,
     xaxis: { title: { text: plot.x_label || "t [s]", standoff: 4 }, zeroline: false },
     yaxis: { title: { text: plot.y_label || "" } },
-    legend: { orientation: "h", y: -0.28, yanchor: "top", font: { size: 11 } },
+    legend: { orientation: "h", y: -0.26, yanchor: "top", font: { size: 11 } },
     font: { family: "system-ui, sans-serif", size: 12, color: "#1d2430" }, paper_bgcolor: "#fff", plot_bgcolor: "#fbfcfd" };
   return { traces, layout };
 }
@@ -118,6 +131,7 @@ export function reportView(report, opts = {}) {
       const div = document.getElementById(id);
       if (!div) continue;
       const { traces, layout } = plotFigure(plot);
+      div.style.height = `${layout.height}px`;
       await P.newPlot(div, traces, layout, { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"] });
     }
   }
