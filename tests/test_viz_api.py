@@ -48,6 +48,21 @@ def test_chapter_lists_sections_and_existing_exercises(client):
     assert all(e["status"] == "not_tried" for _, e in exercises.values())
 
 
+def test_chapter_map_lists_examples_and_ready_playground_runs(client):
+    """Every section's playground runs are presets; worked examples are listed as examples, not exercises."""
+    sections = {s["number"]: s for s in client.get("/api/chapter").json()}
+    presets = client.get("/api/presets").json()
+    for s in sections.values():
+        for run in s["playground"]:
+            assert run["preset"] in presets and run["title"] == presets[run["preset"]]["title"]
+    # the sections with no worked example of their own still offer a run: 10.6 (PID) and 10.9 (adaptive)
+    assert [r["preset"] for r in sections["10.9"]["playground"]] == ["adaptive"]
+    assert sections["10.6"]["playground"]
+    kinds = {e["id"]: e["kind"] for s in sections.values() for e in s["exercises"]}
+    assert kinds["example_10_6"] == "example" and kinds["exercise_10_11"] == "exercise"
+    assert "" not in sections  # nothing fell into "Other exercises"
+
+
 def test_presets_are_valid_scenarios(client):
     presets = client.get("/api/presets").json()
     assert "programming_exercise" in presets

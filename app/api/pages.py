@@ -68,13 +68,13 @@ _SECTIONS: list[dict[str, Any]] = [
      "summary": "The same partitioning with vectors and matrices (eqs. 10.9-10.10).", "examples": []},
     {"number": "10.4", "title": "The control problem for manipulators",
      "summary": "Computed torque: the arm's own dynamic model as the model-based portion (eqs. 10.11-10.18).",
-     "examples": []},
+     "examples": [], "playground": ["programming_exercise"]},
     {"number": "10.5", "title": "Practical considerations",
      "summary": "Computation time, dual-rate control, model error and disturbances (eqs. 10.19-10.25).",
-     "examples": []},
+     "examples": [], "playground": ["dual_rate"]},
     {"number": "10.6", "title": "Current industrial-robot control systems",
      "summary": "Independent joint PID, gravity compensation and approximate decoupling (eqs. 10.26-10.28).",
-     "examples": []},
+     "examples": [], "playground": ["programming_exercise_pid", "pid_gravity"]},
     {"number": "10.7", "title": "Lyapunov stability analysis",
      "summary": "Energy-like functions that prove stability without solving the equations (eqs. 10.29-10.51).",
      "examples": [
@@ -82,9 +82,11 @@ _SECTIONS: list[dict[str, Any]] = [
          {"number": "10.5", "title": "A nonlinear spring and damper", "preset": "mass_spring_block"},
          {"number": "10.6", "title": "PD control of a manipulator with gravity compensation", "preset": "two_link_arm"}]},
     {"number": "10.8", "title": "Cartesian-based control systems",
-     "summary": "Servoing the tool in Cartesian space through the Jacobian (eqs. 10.52-10.54).", "examples": []},
+     "summary": "Servoing the tool in Cartesian space through the Jacobian (eqs. 10.52-10.54).", "examples": [],
+     "playground": ["cartesian_decoupling"]},
     {"number": "10.9", "title": "Adaptive control",
-     "summary": "Adjusting the model's parameters while the arm moves (Fig. 10.16).", "examples": []},
+     "summary": "Adjusting the model's parameters while the arm moves (Fig. 10.16).", "examples": [],
+     "playground": ["adaptive"]},
 ]
 
 
@@ -110,20 +112,25 @@ def chapter() -> list[dict[str, Any]]:
     unsorted: list[dict[str, Any]] = []
     for folder in sorted(EXERCISES_DIR.glob("*/")) if EXERCISES_DIR.is_dir() else []:
         meta: dict[str, Any] = {}
-        checks = folder / "checks.toml"
-        if checks.is_file():
-            try:
-                meta = tomllib.loads(checks.read_text(encoding="utf-8")).get("exercise", {})
-            except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError):
-                meta = {}
+        # an exercise's checks.toml ([exercise]) or a worked example's example.toml ([example])
+        for file, table in (("checks.toml", "exercise"), ("example.toml", "example")):
+            if (folder / file).is_file():
+                try:
+                    meta = tomllib.loads((folder / file).read_text(encoding="utf-8")).get(table, {})
+                except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError):
+                    meta = {}
+                break
         fid = folder.name
         number = str(meta.get("number") or fid.removeprefix("exercise_").replace("_", "."))
         item = {"id": fid, "number": number, "title": str(meta.get("title") or fid.replace("_", " ")),
                 "section": str(meta.get("section") or ""), "kind": str(meta.get("kind") or "exercise"),
                 "has_scenario": (folder / "scenario.json").is_file(), "status": "not_tried"}
         (by_number[item["section"]]["exercises"] if item["section"] in by_number else unsorted).append(item)
+    presets = _presets()
     for s in sections:
         s["exercises"].sort(key=_exercise_sort_key)
+        # ready-made playground runs for the section (its own worked examples are listed above)
+        s["playground"] = [{"preset": name, "title": presets[name]["title"]} for name in s.get("playground", [])]
     if unsorted:
         sections.append({"number": "", "title": "Other exercises", "summary": "", "examples": [],
                          "exercises": unsorted})
@@ -151,6 +158,23 @@ def _presets() -> dict[str, dict[str, Any]]:
         "one_link_arm": {"title": "Example 10.3: one-link arm, computed torque", "scenario": {
             "model": {"name": "one_link_arm"}, "controller": {"name": "computed_torque", "params": {"kp": 64, "kv": 16}},
             "trajectory": sine1, "duration": 4.0, "servo_rate": 1000}},
+        "dual_rate": {"title": "Dual-rate computed torque: the model-based portion at 50 Hz, servo at 1 kHz", "scenario": {
+            **pe, "controller": {"name": "dual_rate_computed_torque", "params": {"kp": 100, "kv": 20, "model_rate": 50}},
+            "duration": 3.0}},
+        "pid_gravity": {"title": "Independent-joint PID with gravity compensation (three-link arm)", "scenario": {
+            **pe, "controller": {"name": "pid_gravity", "params": {"kp": 100, "kv": 20, "ki": 20}}, "duration": 3.0}},
+        # a joint-space reference (the playground's forms have no Cartesian path editor): the law servos the
+        # tool on its image K(q_d) in Cartesian space, critically damped there (Fig. 10.14)
+        "cartesian_decoupling": {"title": "Cartesian decoupling: the two-link arm's tool servoed in Cartesian space",
+                                 "scenario": {
+            "model": {"name": "two_link_arm"}, "controller": {"name": "cartesian_decoupling", "params": {"k_cl": 100}},
+            "trajectory": {"type": "sinusoid", "offset": [0.3, 1.2], "amplitude": [0.4, 0.3], "frequency": 0.5},
+            "initial_state": {"q": [0.35, 1.1], "qd": [0.0, 0.0]}, "duration": 2.0, "servo_rate": 1000}},
+        "adaptive": {"title": "Adaptive computed torque: the model starts with m2 = 2 kg (the arm has 1 kg)", "scenario": {
+            "model": {"name": "two_link_arm"}, "model_estimate": {"params": {"m2": 2.0}},
+            "controller": {"name": "adaptive_computed_torque", "params": {"kp": 100, "kv": 20, "gamma": 0.5}},
+            "trajectory": {"type": "sinusoid", "offset": [0.3, -0.5], "amplitude": [0.5, 0.4], "frequency": 0.5},
+            "duration": 4.0, "servo_rate": 1000}},
         "two_link_arm": {"title": "Example 10.6: two-link arm, PD + gravity regulator (Lyapunov)", "scenario": {
             "model": {"name": "two_link_arm"}, "controller": {"name": "pd_gravity", "params": {"kp": 50, "kd": 10}},
             "trajectory": {"type": "setpoint", "q": [0.8, -0.6]}, "initial_state": {"q": [0.0, 0.0], "qd": [0.0, 0.0]},

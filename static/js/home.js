@@ -42,6 +42,10 @@ function sectionCard(s, items) {
       el("span", { class: "badge" }, "example")))));
   }
   if (exercises.length) card.append(el("h3", {}, "Exercises"), el("ul", {}, ...exercises.map(exerciseItem)));
+  if (s.playground && s.playground.length) {
+    card.append(el("h3", {}, "Try in the playground"), el("ul", {}, ...s.playground.map((x) => el("li", { "data-preset": x.preset },
+      el("a", { href: `/playground#preset=${encodeURIComponent(x.preset)}` }, x.title), el("span", { class: "badge" }, "ready run")))));
+  }
   return card;
 }
 

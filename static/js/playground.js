@@ -138,7 +138,21 @@ function showDisturbanceFields() {
 }
 
 /** Put a scenario document into the forms. */
+/** Throw a readable error when the forms cannot show a scenario (e.g. a Cartesian path from a shared link). */
+function checkLoadable(doc) {
+  const offered = { model: state.models, controller: state.controllers, trajectory: state.trajectories };
+  const names = { model: doc.model && doc.model.name, controller: doc.controller && doc.controller.name,
+    trajectory: doc.trajectory && doc.trajectory.type };
+  for (const [what, name] of Object.entries(names)) {
+    if (!offered[what].some((x) => x.name === name)) {
+      throw new Error(`the playground's forms have no ${what} "${name}"; run this scenario through the API ` +
+        "(POST /api/simulations) instead. The programming exercise is loaded.");
+    }
+  }
+}
+
 function loadScenario(doc) {
+  checkLoadable(doc);
   $("model-name").value = doc.model.name;
   buildModelForms(doc.model.params || {}, doc.model_estimate ? doc.model_estimate.params : null);
   $("controller-name").value = doc.controller.name;
@@ -422,8 +436,18 @@ async function main() {
 
   const start = fromHash();
   const doc = start ? (start.scenario || start) : (presets.programming_exercise ? presets.programming_exercise.scenario : null);
-  if (doc) loadScenario(doc);
-  else { buildModelForms(); buildControllerForm(); buildTrajectoryForm(); buildFixedForms(); wireFixed(); refreshScene(); }
+  let loaded = false;
+  if (doc) {
+    try { loadScenario(doc); loaded = true; } catch (err) {
+      $("form-error").textContent = `This scenario cannot be shown: ${err.message}`;
+      $("form-error").hidden = false;
+      if (presets.programming_exercise && doc !== presets.programming_exercise.scenario) {
+        loadScenario(presets.programming_exercise.scenario);
+        loaded = true;
+      }
+    }
+  }
+  if (!loaded) { buildModelForms(); buildControllerForm(); buildTrajectoryForm(); buildFixedForms(); wireFixed(); refreshScene(); }
   requestAnimationFrame(tick);
   document.body.dataset.ready = "1";
 }

@@ -187,3 +187,16 @@ def test_playground_adaptive_estimates_cursor_and_damping_map(page, server, arti
     assert max(z) - min(z) > 0.05, (min(z), max(z))
     page.screenshot(path=str(artifacts / "playground-adaptive-damping-1280.png"), full_page=True)
     assert not page.console_errors, page.console_errors
+
+
+def test_shared_link_the_forms_cannot_show_gets_a_message_not_a_broken_page(page, server):
+    """A valid API scenario with a Cartesian path (no form for it) loads the programming exercise and says why."""
+    doc = {"model": {"name": "two_link_arm"}, "controller": {"name": "cartesian_decoupling", "params": {"k_cl": 100}},
+           "trajectory": {"type": "cartesian", "path": {"type": "cartesian_circle", "center": [0.45, 0.35],
+                                                        "radius": 0.15, "duration": 2.0}}, "duration": 2.0}
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    _open_playground(page, f"{server}/playground#s={_share_hash(doc)}")
+    assert page.is_visible("#form-error")
+    assert 'no trajectory "cartesian"' in page.inner_text("#form-error")
+    assert page.input_value("#controller-name") == "computed_torque" and errors == []
