@@ -23,7 +23,6 @@ from app.course.batch import (GRADED, BatchEntry, BatchError, batch_progress, ba
 from app.grading import grade
 from app.jobs import JobExecutor, LocalJobExecutor, LocalProcessPool
 from app.store import Store
-from test_api_support import fresh_schema, postgres_url_or_skip
 
 ROOT = Path(__file__).resolve().parents[1]
 EX = "exercise_10_18"
@@ -64,17 +63,6 @@ def expected() -> dict[str, dict]:
     scores = sorted({r["score"] for r in out.values()})
     assert scores == [0.0, 6.0, 8.0], scores  # full marks, partial credit and zero all occur
     return out
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def backend(request, tmp_path):
-    """(url, schema) of an empty database (the pattern of tests/test_store.py)."""
-    if request.param == "sqlite":
-        yield f"sqlite:///{tmp_path}/store.db", None
-        return
-    url = postgres_url_or_skip()
-    with fresh_schema(url) as schema:
-        yield url, schema
 
 
 def _store(url: str, schema: str | None = None) -> Store:

@@ -14,18 +14,7 @@ import time
 import pytest
 
 from app.store import Store
-from test_api_support import client_for, exercise, fresh_schema, postgres_url_or_skip, settings_for, wait_job
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def backend(request, tmp_path):
-    """(url, schema) of an empty database: a SQLite file, or a fresh PostgreSQL schema."""
-    if request.param == "sqlite":
-        yield f"sqlite:///{tmp_path}/store.db", None
-        return
-    url = postgres_url_or_skip()
-    with fresh_schema(url) as schema:
-        yield url, schema
+from test_api_support import client_for, exercise, settings_for, wait_job
 
 
 @pytest.fixture

@@ -39,6 +39,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
+from app.course.auth import STUDENT_ID
 from app.grading.exercise import list_exercises, load_exercise
 from app.grading.grade import MAX_SOURCE_BYTES
 from app.grading.report import Report
@@ -60,7 +61,6 @@ MAX_RATIO = 100.0
 #: Extra wall-clock time per item on top of the exercise's own time limit, for loading and reporting.
 TIME_MARGIN_S = 30.0
 
-_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._@-]{0,63}")  # as app.course.auth.STUDENT_ID
 _JUNK_DIRS = {"__MACOSX", "__pycache__"}
 
 
@@ -101,7 +101,7 @@ def _ignored(parts: Sequence[str]) -> bool:
 
 
 def _check_id(value: str, what: str, name: str) -> str | None:
-    if not _ID.fullmatch(value):
+    if not STUDENT_ID.match(value):
         return (f"{name}: {what} {value!r} is not a valid id (letters, digits and . _ @ -, "
                 "starting with a letter or digit, at most 64 characters)")
     return None

@@ -45,7 +45,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 
-from app.course.auth import (STUDENT_ID, RateLimiter, RosterError, hash_code, instructor_token, new_access_code,
+from app.course.auth import (RateLimiter, RosterError, hash_code, instructor_token, new_access_code,
                              new_token, parse_roster, token_digest, verify_code)
 from app.course.render import render_statement
 from app.grading import Exercise, ExerciseNotFound, Report, grade, list_exercises, load_exercise
@@ -753,22 +753,22 @@ class CourseService:
             raise CourseError(422, ("body", "file"), str(exc)) from None
         if not entries:
             raise CourseError(422, ("body", "file"), "the zip holds no submissions")
-        known = set(list_exercises())
-        bad = sorted({e.exercise_id for e in entries} - known)
-        if bad:
-            raise CourseError(422, ("body", "file"), f"unknown exercise(s) in the zip: {bad}")
-        bad_ids = sorted({e.student_id for e in entries if not STUDENT_ID.match(e.student_id)})
-        if bad_ids:
-            raise CourseError(422, ("body", "file"), f"invalid student id(s) in the zip: {bad_ids}")
+        # parse_zip has already refused unknown exercises and invalid student ids, naming the files
+        return self._start_job("batch", exercise_id, ("body", "file"), lambda executor: batch.submit_batch(
+            executor, entries, label=f"batch upload ({len(entries)} files)"), len(entries))
+
+    def _start_job(self, kind: str, exercise_id: Optional[str], loc: tuple[Any, ...],
+                   submit: Callable[[Any], str], total: int) -> dict[str, Any]:
+        """Queue a batch or regrade job on the grading executor and remember it as a course job."""
         try:
-            job_id = batch.submit_batch(self._need_executor(), entries, label=f"batch upload ({len(entries)} files)")
+            job_id = submit(self._need_executor())
         except ValueError as exc:
-            raise CourseError(422, ("body", "file"), str(exc)) from None
+            raise CourseError(422, loc, str(exc)) from None
         except RuntimeError as exc:  # e.g. the Celery broker is down
             raise CourseError(503, (), f"the grading workers are not reachable: {exc}", "unavailable") from None
         with self._db().begin() as s:
-            s.add(CourseJobRow(job_id=job_id, kind="batch", exercise_id=exercise_id, created_at=self.clock()))
-        return {"job_id": job_id, "total": len(entries), "status_url": f"/api/instructor/batches/{job_id}"}
+            s.add(CourseJobRow(job_id=job_id, kind=kind, exercise_id=exercise_id, created_at=self.clock()))
+        return {"job_id": job_id, "total": total, "status_url": f"/api/instructor/batches/{job_id}"}
 
     def regrade(self, exercise_id: str) -> dict[str, Any]:
         from app.course import batch
@@ -782,15 +782,8 @@ class CourseService:
                               "conflict")
         entries = [batch.BatchEntry(student_id=r.student_id, exercise_id=r.exercise_id, filename=f"{r.id}.py",
                                     source=r.source, submitted_at=r.submitted_at, submission_id=r.id) for r in rows]
-        try:
-            job_id = batch.regrade(self._need_executor(), entries, label=f"regrade {exercise_id}")
-        except ValueError as exc:
-            raise CourseError(422, ("path", "exercise_id"), str(exc)) from None
-        except RuntimeError as exc:  # e.g. the Celery broker is down
-            raise CourseError(503, (), f"the grading workers are not reachable: {exc}", "unavailable") from None
-        with self._db().begin() as s:
-            s.add(CourseJobRow(job_id=job_id, kind="regrade", exercise_id=exercise_id, created_at=self.clock()))
-        return {"job_id": job_id, "total": len(entries), "status_url": f"/api/instructor/batches/{job_id}"}
+        return self._start_job("regrade", exercise_id, ("path", "exercise_id"), lambda executor: batch.regrade(
+            executor, entries, label=f"regrade {exercise_id}"), len(entries))
 
     def _course_job(self, job_id: str) -> CourseJobRow:
         with self._db()() as s:

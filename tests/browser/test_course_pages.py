@@ -118,7 +118,7 @@ def test_exercise_page_usable_quickly_and_accessible(page, server, artifacts):
     again_ms = float(page.evaluate("document.body.dataset.readyMs"))
     print(f"exercise page: usable {ready_ms:.0f} ms after navigation start (first visit; slow requests: {slow}), "
           f"{again_ms:.0f} ms on a second visit")
-    assert ready_ms < 3000, f"exercise page took {ready_ms:.0f} ms"
+    assert ready_ms < 1500, f"exercise page took {ready_ms:.0f} ms"  # the goal (about 0.3 s idle)
 
 
 def test_anonymous_submit_asks_for_sign_in(page, server):
@@ -161,7 +161,7 @@ def test_student_submits_reference_solution_full_marks(page, server, students, a
     page.wait_for_selector("body[data-ready='1']")
     home_ms = float(page.evaluate("document.body.dataset.readyMs"))
     print(f"home page (signed-in student, with statuses): usable {home_ms:.0f} ms after navigation start")
-    assert home_ms < 3000
+    assert home_ms < 1500
     assert "12 / 12" in page.inner_text(f"[data-exercise='{EXERCISE}']")
     assert "not tried" in page.inner_text("[data-exercise='exercise_10_1']")
     page.screenshot(path=str(artifacts / "home-signed-in-1280.png"), full_page=True)

@@ -45,9 +45,9 @@ def test_home_page_lists_sections_quickly(page, server, artifacts):
     page.screenshot(path=str(artifacts / "home-800.png"), full_page=True)
     assert not page.console_errors, page.console_errors
     print(f"home page: usable {ready_ms:.0f} ms after navigation start; goto..ready {elapsed * 1000:.0f} ms")
-    # the goal is usable within 1.5 s in headless Chromium (measured in the page from navigation start);
-    # asserted with headroom, since the 2 cores are shared with other work
-    assert ready_ms < 3000, f"home page took {ready_ms:.0f} ms"
+    # the goal: usable within 1.5 s in headless Chromium, measured in the page from navigation start
+    # (about 0.3 s on an idle machine, 0.5 s with the two cores loaded by other work)
+    assert ready_ms < 1500, f"home page took {ready_ms:.0f} ms"
 
 
 def test_every_control_has_a_label(page, server):
