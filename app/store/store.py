@@ -291,13 +291,18 @@ class Store:
             return []
         now = time.time()
         with self._session.begin() as s:
-            rows = list(s.scalars(select(JobItemRow)
-                                  .where(JobItemRow.job_id == job_id, JobItemRow.status == PENDING)
-                                  .order_by(JobItemRow.idx).limit(limit).with_for_update()))
-            for r in rows:
-                r.status, r.started_at, r.attempts = RUNNING, now, r.attempts + 1
-            s.flush()
-            return [_item(r) for r in rows]
+            ids = list(s.scalars(select(JobItemRow.idx)
+                                 .where(JobItemRow.job_id == job_id, JobItemRow.status == PENDING)
+                                 .order_by(JobItemRow.idx).limit(limit).with_for_update()))
+            if not ids:
+                return []
+            # The update repeats "still pending": SQLite has no row locks, so a cancel_job committed between
+            # the select and here has already marked these items cancelled and must not be overwritten.
+            rows = s.scalars(update(JobItemRow)
+                             .where(JobItemRow.job_id == job_id, JobItemRow.idx.in_(ids), JobItemRow.status == PENDING)
+                             .values(status=RUNNING, started_at=now, attempts=JobItemRow.attempts + 1)
+                             .returning(JobItemRow), execution_options={"synchronize_session": False}).all()
+            return sorted((_item(r) for r in rows), key=lambda it: it.idx)
 
     def finish_item(self, job_id: str, idx: int, status: str, message: str = "",
                     t_stop: float | None = None, metrics: Any = None) -> JobRecord | None:
