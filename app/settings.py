@@ -1,53 +1,76 @@
-"""Server settings, read from the environment with the prefix ``LAB_``.
+"""Every setting of the app, read from the environment with the prefix ``LAB_``.
 
-=====================  ==================================  ===========================================
-environment variable   default                             meaning
-=====================  ==================================  ===========================================
-LAB_DATABASE_URL       ``sqlite:///./data/lab.db``          SQLAlchemy URL of the job database; the
-                                                           SQLite file's directory is created on start.
-                                                           PostgreSQL: ``postgresql+psycopg://user@host/db``
-LAB_WORKERS            ``os.cpu_count()``                  simulation worker processes
-LAB_MAX_TICKS          200 000 (``app.sim.scenario``)      most integration steps (duration x rate x
-                                                           substeps) one run may take
-LAB_MAX_SWEEP_RUNS     10 000                              most runs one sweep may generate
-LAB_MAX_REQUEST_BYTES  2 000 000                           largest request body; larger ones get 413
-LAB_RUN_TIME_LIMIT_S   120                                 wall-clock limit of one run; a run over it
-                                                           is stopped and reported failed ("time limit")
-LAB_MAX_POINTS         10 000                              most samples a simulation response may ask for
-LAB_RESUME_JOBS        true                                resume interrupted jobs on start-up
-LAB_HOST / LAB_PORT    127.0.0.1 / 8000                    where ``python -m app serve`` listens
-LAB_INSTRUCTOR_TOKEN   (none: generated at first start)    the instructor's credential; when unset, one is
-                                                           generated into ``<data dir>/instructor_token``
-LAB_DATA_DIR           the SQLite file's folder, or        where generated secrets are kept
-                       ``./data``
-LAB_SESSION_LIFETIME_S 43 200 (12 h)                       lifetime of a browser session
-LAB_API_TOKEN_LIFETIME_S 7 776 000 (90 days)               lifetime of an API token
-LAB_LOGIN_MAX_FAILURES 5 per id, 20 per client address     failed sign-ins allowed per window (then 429)
-LAB_LOGIN_WINDOW_S     900                                 the window of the sign-in rate limit [s]
-LAB_GRADING_THREADS    2                                   submissions graded at the same time
-LAB_GRADING_BACKEND    ``local``                           batch/regrade jobs: ``local`` process pool or
-                                                           ``celery`` workers (docs/course-operations.md)
-=====================  ==================================  ===========================================
+This module is the one place where environment variables are declared: no
+other module reads ``os.environ`` for a setting (``tests/test_settings.py``
+fails when one does). ``docs/settings.md`` lists each variable with its
+default and effect; it is generated from these fields
+(``python -m app settings --markdown``) and a test keeps it equal to them.
+
+:class:`SandboxSettings` holds what the confinement of student code needs
+(the sandbox layer reads only these); :class:`Settings` adds the server's.
 """
 
 from __future__ import annotations
 
 import os
-from typing import Literal
+from pathlib import Path
+from typing import Any, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from app.sim.scenario import MAX_TICKS
 
-__all__ = ["Settings", "DEFAULT_DATABASE_URL"]
+__all__ = ["Settings", "SandboxSettings", "settings_markdown", "DEFAULT_DATABASE_URL", "SANDBOX_LEVELS", "UnconfinedRefused"]
 
 #: Relative to the working directory the server is started from.
 DEFAULT_DATABASE_URL = "sqlite:///./data/lab.db"
 
 
-class Settings(BaseSettings):
-    """Everything the server can be configured with (see the module docstring)."""
+#: Values of LAB_SANDBOX_LEVEL: the confinement student code must get.
+SANDBOX_LEVELS = ("bubblewrap", "auto", "rlimits")
+
+
+class UnconfinedRefused(ValueError):
+    """LAB_GRADER_RUNNER=unconfined without LAB_ALLOW_UNCONFINED_GRADING=true."""
+
+
+class SandboxSettings(BaseSettings):
+    """How student code is confined (``app.sandbox``, docs/security.md)."""
+
+    model_config = SettingsConfigDict(env_prefix="LAB_", frozen=True, extra="ignore")
+
+    sandbox_level: Literal["bubblewrap", "auto", "rlimits"] = Field(
+        "bubblewrap",
+        description="confinement student code needs: `bubblewrap` (namespaces; without them nothing is graded "
+                    "and the API answers 503), `auto` (bubblewrap, else the weaker rlimits-only level: an "
+                    "opt-in for development machines), `rlimits` (rlimits only: tests of that level)")
+    sandbox_uid_base: int = Field(2_147_000_000, ge=1000, lt=2**32 - 1,
+                                  description="first of the unprivileged uids sandbox workers get when the "
+                                              "server runs as root")
+    sandbox_uid_count: int = Field(1000, ge=1, le=1_000_000,
+                                   description="how many such uids (at most this many workers at once)")
+    grader_runner: Literal["sandbox", "unconfined"] = Field(
+        "sandbox",
+        description="`sandbox` (confined, the default) or `unconfined`: student code runs as a plain child "
+                    "process WITHOUT ANY CONFINEMENT (it can read the solutions and the database); refused "
+                    "unless LAB_ALLOW_UNCONFINED_GRADING=true")
+    allow_unconfined_grading: bool = Field(
+        False, description="allow LAB_GRADER_RUNNER=unconfined (only for trusted code, e.g. the "
+                           "instructor's own reference solutions on a laptop)")
+
+    def unconfined(self) -> bool:
+        """True when student code is to run unconfined; raises :class:`UnconfinedRefused` if not allowed."""
+        if self.grader_runner != "unconfined":
+            return False
+        if not self.allow_unconfined_grading:
+            raise UnconfinedRefused("LAB_GRADER_RUNNER=unconfined turns off the confinement of student code; "
+                                    "it is refused unless LAB_ALLOW_UNCONFINED_GRADING=true is set too")
+        return True
+
+
+class Settings(SandboxSettings):
+    """Everything the server can be configured with (docs/settings.md)."""
 
     model_config = SettingsConfigDict(env_prefix="LAB_", frozen=True, extra="ignore")
 
@@ -78,9 +101,50 @@ class Settings(BaseSettings):
         "local", description="where batch and regrade jobs run: the server's process pool, or Celery workers "
                              "(app.jobs.CeleryJobExecutor; broker LAB_CELERY_BROKER_URL)")
 
+    celery_broker_url: str = Field("redis://127.0.0.1:6379/0",
+                                   description="Celery broker of the grading workers (LAB_GRADING_BACKEND=celery)")
+    celery_queue: str = Field("lab-jobs", min_length=1, description="queue the grading items are sent to and "
+                                                                   "consumed from")
+
+    def resolved_data_dir(self) -> Path:
+        """The folder for generated secrets: LAB_DATA_DIR, else the SQLite file's folder, else ./data."""
+        if self.data_dir:
+            return Path(self.data_dir).expanduser()
+        from sqlalchemy.engine import make_url
+
+        u = make_url(self.database_url)
+        db = u.database or ""
+        if u.get_backend_name() == "sqlite" and db and db != ":memory:" and not db.startswith("file:"):
+            return Path(db).expanduser().resolve().parent
+        return Path("data")
+
     @field_validator("database_url")
     @classmethod
     def _not_empty(cls, v: str) -> str:
         if not v.strip():
             raise ValueError("database_url must not be empty")
         return v
+
+
+def _default_text(name: str, field: Any) -> str:
+    if name == "workers":
+        return "the number of CPUs"
+    if name == "instructor_token":
+        return "(none: generated at first start into `<data dir>/instructor_token`)"
+    if name == "data_dir":
+        return "the SQLite file's folder, else `./data`"
+    if name == "database_schema":
+        return "(none: the search path)"
+    d = field.default
+    if isinstance(d, bool):
+        return "true" if d else "false"
+    return f"`{d}`" if d not in (None, "") else "(none)"
+
+
+def settings_markdown() -> str:
+    """The settings table of docs/settings.md: one row per LAB_* variable, from the fields above."""
+    lines = ["| variable | default | meaning |", "|---|---|---|"]
+    for name, field in Settings.model_fields.items():
+        desc = (field.description or "").replace("|", "\\|")
+        lines.append(f"| `LAB_{name.upper()}` | {_default_text(name, field)} | {desc} |")
+    return "\n".join(lines) + "\n"

@@ -1,6 +1,7 @@
 """The layering of docs/architecture.md, checked on the source: each package imports only earlier ones.
 
-dynamics -> control -> sim -> analysis -> sandbox -> grading -> store / jobs -> course -> viz / api -> main / cli.
+The order itself is stated once, in docs/architecture.md ("## Layers"); RANK below is its enforced copy, and
+test_architecture_states_rank fails when the two disagree.
 A violation (say the simulator importing the grader) would let a numerical layer depend on files, the
 database or student code; this test names the import that breaks the order.
 """
@@ -14,7 +15,7 @@ APP = Path(__file__).resolve().parents[1] / "app"
 
 #: Rank of each top-level part of app/: a module may import parts of a lower rank only.
 RANK = {"registry": 0, "dynamics": 1, "control": 2, "sim": 3, "analysis": 4, "sandbox": 5, "grading": 6,
-        "settings": 7, "store": 7, "jobs": 8, "course": 9, "viz": 10, "api": 11, "main": 12, "cli": 13,
+        "settings": 4.5, "store": 7, "jobs": 8, "course": 9, "viz": 10, "api": 11, "main": 12, "cli": 13,
         "__main__": 14}
 #: The numerical layers: no printing (output belongs to the layers that talk to people).
 PURE = {"dynamics", "control", "sim", "analysis"}
@@ -61,3 +62,24 @@ def test_numerical_layers_do_not_print():
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "print":
                 bad.append(f"{path.relative_to(APP.parent)}:{node.lineno}")
     assert not bad, "print() in a numerical layer:\n" + "\n".join(bad)
+
+
+def test_architecture_states_rank():
+    """docs/architecture.md states the order once, as one indented line ``a -> b -> ...`` under "## Layers";
+    it must name every part of RANK once, in increasing rank (parts written ``a / b`` would share a rank)."""
+    text = (APP.parent / "docs" / "architecture.md").read_text()
+    section = text.split("\n## Layers\n", 1)[1].split("\n## ", 1)[0]
+    lines = [ln.strip() for ln in section.splitlines() if ln.startswith("    ") and "->" in ln]
+    assert len(lines) == 1, f"docs/architecture.md '## Layers' should state the order in one indented line: {lines}"
+    groups = [[name.strip() for name in step.split("/")] for step in lines[0].split("->")]
+    stated = [name for group in groups for name in group]
+    assert sorted(stated) == sorted(RANK), (
+        f"the documented order and RANK name different parts: only documented {sorted(set(stated) - set(RANK))}, "
+        f"only in RANK {sorted(set(RANK) - set(stated))}, documented twice "
+        f"{sorted({n for n in stated if stated.count(n) > 1})}")
+    for group in groups:
+        assert len({RANK[n] for n in group}) == 1, f"{' / '.join(group)} share a step but not a rank in RANK"
+    for before, after in zip(groups, groups[1:]):
+        assert RANK[before[0]] < RANK[after[0]], (
+            f"docs/architecture.md puts {' / '.join(before)} before {' / '.join(after)}, RANK the other way "
+            f"({RANK[before[0]]} vs {RANK[after[0]]})")

@@ -248,6 +248,22 @@ def test_call_timeout_kills_the_worker_and_restart_gives_a_fresh_one():
     assert gone(r.uid)
 
 
+def test_a_worker_that_hangs_up_but_keeps_running_is_named_and_stopped():
+    # Closing every inherited fd closes the worker's doorbell: the trusted side sees the channel end,
+    # waits 2 s for an exit that does not come, and must say so (not lose the reason) and kill it.
+    src = "import os, time\ndef hang_up():\n    os.closerange(3, 1024)\n    time.sleep(30)\n    return 1.0\n"
+    r = SandboxRunner(src, FAST.model_copy(update={"call_timeout_s": 10.0}))
+    r.start()
+    uid = r.uid
+    t0 = time.monotonic()
+    with pytest.raises(SubmissionCrashed, match=r"closed its connection to the grader during hang_up\(\) "
+                                                r"but had not exited 2 s later; it was stopped"):
+        r.call("hang_up")
+    assert 1.9 < time.monotonic() - t0 < 6.0
+    assert not r.alive and gone(uid)
+    r.close()
+
+
 def test_total_time_of_a_submission_is_limited():
     src = "import time\ndef f():\n    time.sleep(0.3)\n    return 1.0\n"
     with SandboxRunner(src, FAST.model_copy(update={"total_timeout_s": 1.0})) as r:

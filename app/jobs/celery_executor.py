@@ -79,10 +79,12 @@ class BrokerUnavailable(RuntimeError):
 
 def make_celery_app(broker_url: str | None = None, queue: str | None = None) -> Celery:
     """A Celery application configured for job items (broker and queue default to the environment)."""
-    app = Celery("lab", broker=broker_url or os.environ.get("LAB_CELERY_BROKER_URL", DEFAULT_BROKER_URL),
-                 set_as_current=False)
+    from app.settings import Settings
+
+    s = Settings()
+    app = Celery("lab", broker=broker_url or s.celery_broker_url, set_as_current=False)
     app.conf.update(
-        task_default_queue=queue or os.environ.get("LAB_CELERY_QUEUE", DEFAULT_QUEUE),
+        task_default_queue=queue or s.celery_queue,
         task_serializer="json", accept_content=["json"],
         task_ignore_result=True,  # results go to the store, not to a Celery result backend
         task_acks_late=True, task_reject_on_worker_lost=True, worker_prefetch_multiplier=1,

@@ -25,9 +25,10 @@ from app.sandbox.errors import (BadReturnValue, MissingFunction, SandboxError, S
                                 SubmissionError, SubmissionTimeout)
 from app.sandbox.limits import Limits
 from app.sandbox import protocol
-from app.sandbox.runner import SandboxRunner, SandboxSessionRunner, confinement_report, detect_level
+from app.sandbox.runner import (Availability, SandboxRunner, SandboxSessionRunner, availability, confinement_report,
+                                detect_level)
 
 __all__ = ["SandboxRunner", "SandboxSessionRunner", "Limits", "SandboxedController", "SandboxedControllerParams",
-           "confinement_report", "detect_level", "SandboxError", "SubmissionError",
+           "Availability", "availability", "confinement_report", "detect_level", "SandboxError", "SubmissionError",
            "SubmissionTimeout", "SubmissionCrashed", "BadReturnValue", "MissingFunction",
            "BUBBLEWRAP", "RLIMITS", "LEVELS"]

@@ -48,8 +48,9 @@ from typing import Any
 from app.sandbox.errors import SandboxError
 from app.sandbox.limits import Limits
 from app.sandbox.seccomp import SeccompFilter, seccomp_filter
+from app.settings import SandboxSettings
 
-__all__ = ["BUBBLEWRAP", "RLIMITS", "LEVELS", "Host", "host", "UidLease", "acquire_uid",
+__all__ = ["BUBBLEWRAP", "RLIMITS", "LEVELS", "Host", "host", "blocked_paths", "UidLease", "acquire_uid",
            "Spawned", "spawn", "sweep_uid", "UID_BASE", "UID_COUNT"]
 
 BUBBLEWRAP = "bubblewrap"
@@ -59,8 +60,18 @@ LEVELS = (RLIMITS, BUBBLEWRAP)
 
 #: Worker uids when the server runs as root: [UID_BASE, UID_BASE + UID_COUNT).
 #: Far above login users and the usual subordinate-uid ranges of containers.
-UID_BASE = int(os.environ.get("NCLAB_SANDBOX_UID_BASE", "2147000000"))
-UID_COUNT = int(os.environ.get("NCLAB_SANDBOX_UID_COUNT", "1000"))
+def _uid_range() -> tuple[int, int]:
+    # Read once at import; an invalid LAB_SANDBOX_UID_* is reported by the CLI and the server's own
+    # validation of the settings (one line naming the variable), not as an import-time traceback here.
+    try:
+        s = SandboxSettings()
+        return s.sandbox_uid_base, s.sandbox_uid_count
+    except ValueError:
+        f = SandboxSettings.model_fields
+        return f["sandbox_uid_base"].default, f["sandbox_uid_count"].default
+
+
+UID_BASE, UID_COUNT = _uid_range()
 
 #: Longest time a uid sweep keeps killing and waiting for the uid's processes to exit [s].
 SWEEP_TIMEOUT_S = 5.0
@@ -144,6 +155,43 @@ def host() -> Host:
     return Host(root=os.geteuid() == 0, bwrap=bwrap, bwrap_version=version,
                 prlimit=shutil.which("prlimit"), python=python, ro_dirs=tuple(ro),
                 site_dirs=tuple(sites), app_dir=app_dir, seccomp=seccomp_filter())
+
+
+def blocked_paths(level: str) -> list[str]:
+    """Host paths an unprivileged sandbox uid would need but cannot read, each with the reason.
+
+    Only matters when the server runs as root (workers drop to their own uid).
+    Under bubblewrap the bound directories themselves must be readable by
+    others (their parents are recreated inside the sandbox); at the rlimits
+    level the worker sees the host's tree, so every parent must be
+    traversable too (a pyenv under /root, mode 0700, is not).
+    """
+    h = host()
+    if not h.root:
+        return []
+    out: list[str] = []
+    if level == BUBBLEWRAP:
+        check = [(d, False) for d in h.ro_dirs]
+    else:
+        check = [(p, True) for p in (h.python, *h.site_dirs, h.app_dir)]
+    seen: set[str] = set()
+    for path, with_parents in check:
+        chain = [path] + ([str(x) for x in Path(path).parents] if with_parents else [])
+        for d in chain:
+            if d in seen:
+                continue
+            seen.add(d)
+            try:
+                st = os.stat(d)
+            except OSError as e:
+                out.append(f"{d} ({e.strerror})")
+                continue
+            # the path itself: read + enter/run (0o005); a parent on the way: enter (0o001)
+            need = 0o005 if d == path else 0o001
+            if st.st_mode & need != need:
+                what = "read" if d == path else "enter"
+                out.append(f"{d} (mode {st.st_mode & 0o777:04o}: other users cannot {what} it)")
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -362,6 +410,9 @@ def _bwrap_args(h: Host, limits: Limits) -> list[str]:
         elif os.path.isdir(p):
             a += ["--ro-bind", p, p]
     a += ["--proc", "/proc", "--dev", "/dev"]
+    # bwrap applies its operations in order and a later mount hides what is below it: the empty /tmp
+    # comes before the interpreter's binds, which may well live under /tmp (a venv made there).
+    a += ["--size", size, "--perms", "1777", "--tmpfs", "/tmp"]
     made: set[str] = {"/", "/usr", "/proc", "/dev", "/tmp"}
 
     def parents(dest: str) -> None:
@@ -379,7 +430,6 @@ def _bwrap_args(h: Host, limits: Limits) -> list[str]:
         made.add(d)
     parents(SANDBOX_LIB + "/app")
     a += ["--ro-bind", h.app_dir, SANDBOX_LIB + "/app"]
-    a += ["--size", size, "--perms", "1777", "--tmpfs", "/tmp"]
     parents(SANDBOX_WORK)
     a += ["--size", size, "--perms", "1777", "--tmpfs", SANDBOX_WORK, "--chdir", SANDBOX_WORK]
     return a

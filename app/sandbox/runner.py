@@ -47,6 +47,7 @@ import select
 import struct
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -56,11 +57,13 @@ from app.sandbox.confinement import BUBBLEWRAP, LEVELS, RLIMITS, Spawned, host, 
 from app.sandbox.errors import (BadReturnValue, MissingFunction, SandboxError, SubmissionCrashed,
                                 SubmissionError, SubmissionTimeout)
 from app.sandbox.limits import Limits
+from app.settings import SandboxSettings
 from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_JSON_BYTES, MAX_NDIM, OFF_BOOT, OFF_CPU, OFF_REQ,
                                   OFF_REQ_SEQ, OFF_RESP_SEQ, OFF_WCPU, REQ_CALL, REQ_HELLO, RESP_ERROR,
                                   RESP_READY, RESP_RESULT, align8, area_sizes)
 
-__all__ = ["SandboxRunner", "SandboxSessionRunner", "confinement_report", "detect_level"]
+__all__ = ["SandboxRunner", "SandboxSessionRunner", "Availability", "availability", "probe", "confinement_report",
+           "detect_level"]
 
 _PACK_D = struct.Struct("<d").pack
 _U32 = struct.Struct("<I").unpack_from
@@ -629,13 +632,16 @@ class SandboxRunner:
 
     def _died(self, function: str | None) -> SubmissionError:
         """The worker closed its channel: find out why, and clean up."""
+        import subprocess  # local: only this method needs it
+
         sp = self._sp
         rc = None
+        still_running = False
         if sp is not None:
             try:
                 rc = sp.proc.wait(timeout=2)
-            except Exception:
-                rc = None
+            except subprocess.TimeoutExpired:
+                still_running = True  # it closed the channel but did not exit: say so below
         if self._ch is not None:
             self._drain(self._ch)
         sig = None
@@ -663,6 +669,10 @@ class SandboxRunner:
             err = SubmissionCrashed(f"the submission's process exited (status {rc}) during {where}; "
                                     f"do not exit the interpreter (os._exit, os.kill) from your file",
                                     function=function)
+        elif still_running:
+            err = SubmissionCrashed(f"the submission's process closed its connection to the grader during {where} "
+                                    f"but had not exited 2 s later; it was stopped (do not close or redirect the "
+                                    f"process's file descriptors from your file)", function=function)
         else:
             err = SubmissionCrashed(f"the submission's process stopped answering during {where}",
                                     function=function)
@@ -799,62 +809,108 @@ class SandboxSessionRunner:
 # level detection and the start-up report
 # ---------------------------------------------------------------------------
 _level_lock = threading.Lock()
-_usable: dict[str, bool] = {}
+#: level -> (works, why not, when probed)
+_probes: dict[str, tuple[bool, str, float]] = {}
+#: A failed probe is tried again after this long, so installing bubblewrap needs no restart [s].
+REPROBE_AFTER_S = 60.0
 
 
-def _usable_level(level: str) -> bool:
+@dataclass(frozen=True)
+class Availability:
+    """Whether student code can be run here, at which confinement level, and why not.
+
+    ``setting`` is LAB_SANDBOX_LEVEL (what the operator requires); ``level``
+    the level in use (``None`` when nothing may run); ``reason`` one sentence.
+    """
+
+    available: bool
+    level: str | None
+    setting: str
+    reason: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"available": self.available, "level": self.level, "required": self.setting,
+                "reason": self.reason}
+
+
+def probe(level: str, refresh: bool = False) -> tuple[bool, str]:
+    """Start a trivial submission at ``level``: ``(works, why not)``, cached per process."""
+    if level not in LEVELS:
+        raise SandboxError(f"unknown confinement level {level!r}; allowed: {', '.join(LEVELS)}")
     with _level_lock:
-        if level not in _usable:
-            ok = False
-            if level == RLIMITS or host().bwrap:
-                try:
-                    r = SandboxRunner("def probe():\n    return 1.0\n", Limits(startup_timeout_s=60),
-                                      level=level)
-                    r._probe_level = level
-                    try:
-                        r.start()
-                        ok = float(r.call("probe")[()]) == 1.0
-                    finally:
-                        r.close()
-                except (SandboxError, SubmissionError):
-                    ok = False
-            _usable[level] = ok
-        return _usable[level]
+        cached = _probes.get(level)
+        if cached is not None and (cached[0] or not refresh or time.monotonic() - cached[2] < REPROBE_AFTER_S):
+            return cached[0], cached[1]
+        ok, why = _probe(level)
+        _probes[level] = (ok, why, time.monotonic())
+        return ok, why
+
+
+def _probe(level: str) -> tuple[bool, str]:
+    h = host()
+    if level == BUBBLEWRAP and not h.bwrap:
+        return False, "bwrap is not on PATH (Debian: apt-get install bubblewrap)"
+    blocked = confinement.blocked_paths(level)
+    if blocked:
+        return False, ("the sandbox's unprivileged uid cannot read the Python installation: "
+                       + "; ".join(blocked[:4]) + ("; ..." if len(blocked) > 4 else ""))
+    try:
+        r = SandboxRunner("def probe():\n    return 1.0\n", Limits(startup_timeout_s=60), level=level)
+        r._probe_level = level
+        try:
+            r.start()
+            if float(r.call("probe")[()]) != 1.0:
+                return False, "a trivial submission returned a wrong value"
+        finally:
+            r.close()
+    except (SandboxError, SubmissionError) as e:
+        return False, f"a trivial submission could not run: {e}"
+    return True, ""
+
+
+def availability(refresh: bool = False) -> Availability:
+    """The confinement student code gets under LAB_SANDBOX_LEVEL, or why it gets none.
+
+    ``bubblewrap`` (the default) requires namespace confinement; ``auto``
+    falls back to the weaker rlimits-only level (an operator's opt-in);
+    ``rlimits`` uses that level only. ``refresh`` probes a level that failed
+    more than :data:`REPROBE_AFTER_S` ago again.
+    """
+    setting = SandboxSettings().sandbox_level
+    if setting in (BUBBLEWRAP, "auto"):
+        ok, why_bwrap = probe(BUBBLEWRAP, refresh)
+        if ok:
+            return Availability(True, BUBBLEWRAP, setting, "bubblewrap namespace confinement works")
+        if setting == BUBBLEWRAP:
+            return Availability(False, None, setting,
+                                f"student code cannot be confined, so nothing is graded: {why_bwrap}. "
+                                "LAB_SANDBOX_LEVEL=bubblewrap requires namespace confinement "
+                                "(LAB_SANDBOX_LEVEL=auto opts in to the weaker rlimits-only level)")
+    ok, why = probe(RLIMITS, refresh)
+    if ok:
+        note = "" if setting == RLIMITS else f" (bubblewrap does not work: {why_bwrap})"
+        return Availability(True, RLIMITS, setting, "rlimits only, no namespaces: development use" + note)
+    prefix = f"bubblewrap does not work ({why_bwrap}) and " if setting == "auto" else ""
+    return Availability(False, None, setting,
+                        f"student code cannot be confined, so nothing is graded: {prefix}the rlimits level "
+                        f"does not work either ({why})")
 
 
 def detect_level() -> str:
-    """The strongest confinement level that works on this machine (probed once).
-
-    ``NCLAB_SANDBOX_LEVEL`` may name a level to use instead (e.g. to test the
-    fallback); ``NCLAB_SANDBOX_REQUIRE=bubblewrap`` makes a missing bubblewrap
-    an error instead of a fallback (set it on a production server).
-    """
-    forced = os.environ.get("NCLAB_SANDBOX_LEVEL")
-    if forced:
-        return resolve_level(forced)
-    if _usable_level(BUBBLEWRAP):
-        return BUBBLEWRAP
-    if os.environ.get("NCLAB_SANDBOX_REQUIRE") == BUBBLEWRAP:
-        raise SandboxError("NCLAB_SANDBOX_REQUIRE=bubblewrap but bubblewrap confinement does not work here")
-    if _usable_level(RLIMITS):
-        return RLIMITS
-    raise SandboxError("no confinement level works here: bubblewrap is missing or failing, and the "
-                       "rlimits fallback cannot start Python as the unprivileged sandbox uid (is the "
-                       "interpreter under a directory other users cannot read, such as /root?)")
+    """The level student code runs at under LAB_SANDBOX_LEVEL; :class:`SandboxError` with the reason if none."""
+    a = availability(refresh=True)
+    if not a.available or a.level is None:
+        raise SandboxError(a.reason)
+    return a.level
 
 
 def resolve_level(level: str | None) -> str:
     """Check an explicitly requested level, or detect one when ``None``."""
     if level is None:
         return detect_level()
-    if level not in LEVELS:
-        raise SandboxError(f"unknown confinement level {level!r}; allowed: {', '.join(LEVELS)}")
-    if level == BUBBLEWRAP and not _usable_level(BUBBLEWRAP):
-        raise SandboxError("bubblewrap confinement was requested but does not work on this machine "
-                           "(is the Debian package 'bubblewrap' installed, are namespaces allowed?)")
-    if level == RLIMITS and not _usable_level(RLIMITS):
-        raise SandboxError("the rlimits confinement level does not work here (when the server runs as "
-                           "root, the interpreter must be readable by other users)")
+    ok, why = probe(level, refresh=True)
+    if not ok:
+        raise SandboxError(f"the {level} confinement level does not work here: {why}")
     return level
 
 
@@ -868,10 +924,10 @@ def confinement_report(limits: Limits | None = None) -> tuple[str, str]:
     ``level, text = confinement_report(); print(f"sandbox: {text}")``.
     """
     lim = limits or Limits()
-    try:
-        level = detect_level()
-    except SandboxError as e:
-        return "none", f"NO SANDBOX: student code cannot be run ({e})"
+    a = availability()
+    if not a.available or a.level is None:
+        return "none", f"NO SANDBOX: {a.reason}"
+    level = a.level
     h = host()
     parts = []
     if level == BUBBLEWRAP:
