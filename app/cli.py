@@ -1,10 +1,15 @@
 """Command line.
 
-* ``python -m app`` or ``python -m app serve [--host H --port P]`` -- the web server (uvicorn, 127.0.0.1:8000);
+* ``python -m app [--host H --port P]`` or ``python -m app serve [--host H --port P]`` -- the web server
+  (uvicorn, 127.0.0.1:8000);
 * ``python -m app simulate SCENARIO.json --out RESULT.json`` -- one run, result as JSON;
 * ``python -m app sweep SWEEP.json --out results.csv`` -- a parameter sweep on local worker processes;
 * ``python -m app grade EXERCISE SUBMISSION.py [--format text|gradescope|prairielearn]`` -- autograde a file.
-* ``python -m app grade-batch EXERCISE DIR --out grades.csv [--roster R.csv] [--workers N]`` -- a whole class.
+* ``python -m app grade-batch EXERCISE DIR --out grades.csv [--roster R.csv] [--workers N]`` -- a whole class;
+* ``python -m app settings`` -- every LAB_* setting with its default and meaning (docs/settings.md).
+
+Exit status: 0 done, 1 not full marks / failed items, 2 bad input, 3 the machine cannot do it
+(no writable storage, no sandbox for student code).
 """
 
 from __future__ import annotations
@@ -54,14 +59,38 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0 if result.ok else 1
 
 
+#: Exit status when the machine cannot do the work (no writable storage, no sandbox): not the input's fault.
+EXIT_UNAVAILABLE = 3
+
+
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.main import create_app
     from app.settings import Settings
+    from app.store import Store
+    from app.store.preflight import StorageError, check_database, check_folder, describe_db_error
 
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
-    settings = Settings(**overrides)
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        _print_validation("the environment (LAB_* variables) or the command line", "setting", exc)
+        return 2
+    # The storage first, with a one-line answer: uvicorn would print a long traceback from the lifespan.
+    try:
+        check_folder(settings.resolved_data_dir())
+        try:
+            store = Store(settings.database_url, settings.database_schema)
+        except Exception as exc:  # noqa: BLE001 - reported in one line, whatever the driver raised
+            raise StorageError(describe_db_error(settings.database_url, exc)) from None
+        try:
+            check_database(store)
+        finally:
+            store.close()
+    except StorageError as exc:
+        print(f"cannot start: {exc}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=args.log_level)
     return 0
 
@@ -181,7 +210,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 def _grade(args: argparse.Namespace) -> int:
     """``grade EXERCISE SUBMISSION.py``: grade a file; exit status 0 only with full marks."""
-    from app.grading import ExerciseNotFound, grade_file
+    from app.grading import ExerciseNotFound, GradingUnavailable, grade_file
     from app.grading.export import to_gradescope, to_prairielearn
 
     try:
@@ -189,6 +218,9 @@ def _grade(args: argparse.Namespace) -> int:
     except ExerciseNotFound as exc:
         print(exc, file=sys.stderr)
         return 2
+    except GradingUnavailable as exc:  # no score at all: the machine, not the file, is at fault
+        print(f"not graded: {exc.reason}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
     except OSError as exc:
         print(f"cannot read {args.submission}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -239,6 +271,13 @@ def _grade_batch(args: argparse.Namespace) -> int:
         roster = {s.student_id: {"student_id": s.student_id, "last_name": s.last_name,
                                  "first_name": s.first_name, "email": s.email} for s in students}
     settings = Settings()
+    if args.backend == "local":
+        from app.grading import grading_availability
+
+        status = grading_availability(refresh=True)
+        if not status["available"]:
+            print(f"nothing graded: {status['reason']}", file=sys.stderr)
+            return EXIT_UNAVAILABLE
     with tempfile.TemporaryDirectory(prefix="lab-grade-batch-") as tmp:
         url = args.database or (settings.database_url if args.backend == "celery" else f"sqlite:///{tmp}/batch.db")
         store = Store(url, settings.database_schema if args.database is None and args.backend == "celery" else None)
@@ -288,9 +327,24 @@ def _grade_batch(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _settings(args: argparse.Namespace) -> int:
+    """``settings``: every LAB_* variable with its default and meaning (docs/settings.md is this output)."""
+    from app.settings import settings_markdown
+
+    sys.stdout.write(settings_markdown())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m app", description="Nonlinear manipulator control lab "
-                                     "(no command: serve the web app on 127.0.0.1:8000)")
+                                     "(no command: serve the web app on 127.0.0.1:8000)",
+                                     epilog="exit status: 0 done (full marks for grade), 1 not full marks or "
+                                            "failed items, 2 bad input, 3 the machine cannot do it (no "
+                                            "writable storage, no sandbox for student code)")
+    # `python -m app --port 8080` serves like `python -m app serve --port 8080`
+    parser.add_argument("--host", default=None, help="with no command: address to bind (default 127.0.0.1, "
+                                                     "or LAB_HOST)")
+    parser.add_argument("--port", type=int, default=None, help="with no command: port (default 8000, or LAB_PORT)")
     sub = parser.add_subparsers(dest="command")
     sim = sub.add_parser("simulate", help="run a scenario document and write the result as JSON")
     sim.add_argument("scenario", help="scenario JSON file")
@@ -338,12 +392,24 @@ def build_parser() -> argparse.ArgumentParser:
     gb.add_argument("--database", default=None, help="keep the job in this database URL (default: a temporary "
                                                      "SQLite file; with --backend celery: LAB_DATABASE_URL)")
     gb.set_defaults(func=_grade_batch)
+    st = sub.add_parser("settings", help="list every LAB_* environment variable with its default and meaning")
+    st.set_defaults(func=_settings)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        args = parser.parse_args(["serve"])  # no subcommand: serve
+    from app.settings import Settings
+
+    try:  # every command depends on the settings: a bad LAB_* value is named before anything starts
+        Settings()
+    except ValidationError as exc:
+        for err in exc.errors():
+            name = "LAB_" + "_".join(str(x) for x in err["loc"][:1]).upper()
+            print(f"{name}: {err['msg']} (docs/settings.md)", file=sys.stderr)
+        return 2
+    if not getattr(args, "func", None):  # no subcommand: serve, with the top-level --host / --port
+        extra = [x for k in ("host", "port") if getattr(args, k) is not None for x in (f"--{k}", str(getattr(args, k)))]
+        args = parser.parse_args(["serve", *extra])
     return args.func(args)

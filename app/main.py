@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import sys
+import textwrap
 from contextlib import asynccontextmanager
 from typing import Any, AsyncIterator
 
@@ -77,11 +78,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 
 def _announce_sandbox() -> None:
-    """Say at start-up which confinement student code will run under (docs/security.md)."""
-    from app.sandbox import confinement_report
+    """Say at start-up, in a few short lines, whether and how student code is confined (docs/security.md)."""
+    from app.grading import grading_availability
 
-    level, text = confinement_report()
-    print(f"sandbox confinement for student code: {level} -- {text}", file=sys.stderr, flush=True)
+    status = grading_availability(refresh=True)
+    if status["available"]:
+        head = f"grading: student code runs under {status['level']}"
+        if status["level"] == "bubblewrap":
+            head += " (own namespaces, no network, seccomp, rlimits)"
+    else:
+        head = "grading: UNAVAILABLE, nothing will be graded or recorded"
+    lines = [head]
+    if not status["available"] or status["level"] != "bubblewrap":
+        lines += textwrap.wrap(status["reason"], 96, initial_indent="  ", subsequent_indent="  ")
+    lines.append("  details: GET /api/health, docs/security.md")
+    print("\n".join(lines), file=sys.stderr, flush=True)
 
 
 def __getattr__(name: str) -> Any:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Literal, Optional
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse
 
 from app.api import catalog
@@ -26,9 +26,20 @@ def _services(request: Request) -> Services:
     return request.app.state.services
 
 
-@router.get("/health", response_model=Health, tags=["meta"], summary="Liveness and configuration")
-def health(request: Request) -> dict[str, Any]:
-    return _services(request).health()
+@router.get("/health", response_model=Health, tags=["meta"], summary="Liveness, storage and grading",
+            responses={503: {"model": Health, "description": "the database does not take writes"}})
+def health(request: Request, response: Response) -> dict[str, Any]:
+    """``database.writable`` is checked by a real write; ``grading`` says whether student code can be
+    confined here (and at which level) or why not. 503 when the database cannot be written."""
+    body = _services(request).health()
+    course = getattr(request.app.state, "course", None)
+    if course is not None:
+        body["grading"] = course.grading_status()
+        if not body["grading"]["available"]:
+            body["status"] = "degraded"
+    if not body["database"]["writable"]:
+        response.status_code = 503
+    return body
 
 
 @router.get("/models", response_model=list[ModelItem], tags=["catalog"], summary="Plant models")

@@ -37,10 +37,27 @@ class ErrorResponse(BaseModel):
     detail: list[dict[str, Any]] = Field(default_factory=list)
 
 
+class DatabaseHealth(BaseModel):
+    backend: str = Field(description="database backend in use (sqlite, postgresql)")
+    writable: bool = Field(description="a write to the database succeeded just now")
+    reason: Optional[str] = Field(None, description="why not: the path or host and the cause")
+
+
+class GradingHealth(BaseModel):
+    available: bool = Field(description="student code can be run (and so graded) now")
+    level: Optional[str] = Field(None, description="confinement in use: bubblewrap, rlimits (or none when "
+                                                   "LAB_GRADER_RUNNER=unconfined); null when unavailable")
+    required: str = Field(description="the LAB_SANDBOX_LEVEL setting (or unconfined)")
+    reason: str = Field(description="one sentence: what runs, or why nothing may")
+
+
 class Health(BaseModel):
-    status: Literal["ok"] = "ok"
+    status: Literal["ok", "degraded"] = Field(
+        "ok", description="degraded: the database does not take writes (the answer is then a 503) or grading "
+                          "is unavailable")
     version: str
-    database: str = Field(description="database backend in use (sqlite, postgresql)")
+    database: DatabaseHealth
+    grading: Optional[GradingHealth] = None
     workers: int = Field(description="simulation worker processes")
     jobs_active: int = Field(description="jobs queued or running in this server")
 

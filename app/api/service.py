@@ -12,6 +12,7 @@ import time
 from typing import Any, Optional
 
 from sqlalchemy.engine import make_url
+from sqlalchemy.exc import SQLAlchemyError
 
 from app.api.errors import ApiError
 from app.api.results import results_csv, run_record
@@ -19,8 +20,10 @@ from app.api.schemas import SimulationRequest
 from app.jobs import JobSpec, LocalJobExecutor, LocalProcessPool, PoolClosed, TaskError, TimeLimitExceeded, WorkerCrashed
 from app.jobs.sweep import SweepError, SweepRequest, expand_sweep
 from app.jobs.tasks import SIMULATION_TASK, SWEEP_RUN_TASK
+from app.sim.scenario import tick_count, tick_limit_message
 from app.settings import Settings
 from app.store import Store
+from app.store.preflight import StorageError, check_database, check_folder, check_writable, describe_db_error
 
 __all__ = ["Services", "DEFAULT_POINTS", "FastPathWarmer"]
 
@@ -28,10 +31,6 @@ log = logging.getLogger("app.api")
 
 #: Samples per series when the request does not say.
 DEFAULT_POINTS = 400
-
-
-def _ticks(scenario: Any) -> float:
-    return scenario.duration * scenario.servo_rate * scenario.substeps
 
 
 class FastPathWarmer:
@@ -137,9 +136,15 @@ class Services:
 
     # -- life cycle ------------------------------------------------------------
     def start(self) -> None:
+        """Open the data folder and the database (:class:`StorageError`, one line, if either cannot be
+        written), then start the worker pool, the job executor and the fast-path warm-up."""
         s = self.settings
-        self.store = Store(s.database_url, s.database_schema)
-        self.store.create_all()
+        check_folder(s.resolved_data_dir())
+        try:
+            self.store = Store(s.database_url, s.database_schema)
+        except (OSError, SQLAlchemyError) as exc:
+            raise StorageError(describe_db_error(s.database_url, exc)) from None
+        check_database(self.store)
         self.pool = LocalProcessPool(s.workers, prestart=True)
         self.executor = LocalJobExecutor(self.store, self.pool, s.run_time_limit_s)
         self.executor.start()
@@ -168,17 +173,25 @@ class Services:
         return self.store, self.pool, self.executor
 
     def health(self) -> dict[str, Any]:
+        """Liveness with the two things that can fail under a running server: database writes and
+        the confinement of student code (added by the route). ``status`` is "degraded" when one fails."""
         active = len(self.executor.in_flight()) if self.executor is not None else 0
-        return {"status": "ok", "version": _version(), "database": self.backend,
+        db: dict[str, Any] = {"backend": self.backend, "writable": True, "reason": None}
+        if self.store is None:
+            db.update(writable=False, reason="the server is starting or stopping")
+        else:
+            try:
+                check_writable(self.store.engine, self.store.url)
+            except StorageError as exc:
+                db.update(writable=False, reason=str(exc))
+        return {"status": "ok" if db["writable"] else "degraded", "version": _version(), "database": db,
                 "workers": self.settings.workers, "jobs_active": active}
 
     # -- simulations -------------------------------------------------------------
     def _check_limits(self, scenario: Any, loc: tuple[Any, ...]) -> None:
-        ticks = _ticks(scenario)
+        ticks = tick_count(scenario)
         if ticks > self.settings.max_ticks:
-            raise ApiError(422, [((*loc, "duration"),
-                                  f"duration x servo_rate x substeps = {ticks:.0f} integration steps exceeds the "
-                                  f"server's limit of {self.settings.max_ticks}; shorten the run or lower the rate")])
+            raise ApiError(422, [((*loc, "duration"), tick_limit_message(ticks, self.settings.max_ticks, server=True))])
 
     async def simulate(self, req: SimulationRequest, points_query: Optional[int]) -> dict[str, Any]:
         """Run one scenario in the pool (never on the event loop) and return the response body."""

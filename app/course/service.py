@@ -41,20 +41,20 @@ from pathlib import Path
 from typing import Any, Callable, Optional
 
 from sqlalchemy import delete, func, select, update
-from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 
 from app.course.auth import (RateLimiter, RosterError, hash_code, instructor_token, new_access_code,
                              new_token, parse_roster, token_digest, verify_code)
 from app.course.render import render_statement
-from app.grading import Exercise, ExerciseNotFound, Report, grade, list_exercises, load_exercise
+from app.grading import (Exercise, ExerciseNotFound, GradingUnavailable, Report, grade, grading_availability,
+                         list_exercises, load_exercise)
 from app.grading.export import GRADEBOOK_FIELDS, to_gradescope, to_prairielearn, write_gradebook
 from app.settings import Settings
 from app.store.course_models import (ApiTokenRow, AssignmentRow, CourseJobRow, SessionRow, StudentRow,
                                      SubmissionRow)
 
-__all__ = ["CourseService", "CourseError", "Principal", "ANONYMOUS", "SECTION_TITLES",
+__all__ = ["CourseService", "CourseError", "Principal", "ANONYMOUS", "SECTION_TITLES", "first_start_message",
            "error_line", "late_penalty", "Grader", "student_report"]
 
 log = logging.getLogger("app.course")
@@ -156,6 +156,17 @@ def late_penalty(submitted_at: float, score: float, max_score: float, assignment
     return True, round(penalty, 6), counted
 
 
+def first_start_message(token_file: Optional[Path], new: bool) -> str:
+    """What the server prints about the instructor's credential: a few short lines, never the token itself
+    (a log is read by more people than the instructor)."""
+    if token_file is None:
+        return "instructor: the credential is LAB_INSTRUCTOR_TOKEN; sign in at /instructor"
+    lines = [f"instructor: {'a new credential was generated' if new else 'credential'} in {token_file}",
+             f"  show it:  cat {token_file}",
+             "  sign in at /instructor with it (scripts: 'Authorization: Bearer <token>')"]
+    return "\n".join(lines)
+
+
 def _default_grader(exercise: Exercise, source: str, only: Optional[list[str]]) -> Report:
     # app.grading's default runner: the sandbox (or its subprocess stand-in), never this process.
     return grade(exercise, source, only=only)
@@ -186,12 +197,22 @@ class CourseService:
         POSIX time source for deadlines, sessions and submission times (tests inject one).
     grader
         Grades one submission; default :func:`app.grading.grade` with the sandboxed runner.
+    availability
+        ``() -> {"available", "level", "required", "reason"}``: may student code run now? Default:
+        :func:`app.grading.grading_availability` for the default grader; an injected grader is taken
+        to be available unless this says otherwise.
     """
 
-    def __init__(self, settings: Settings, clock: Callable[[], float] = time.time, grader: Grader | None = None):
+    def __init__(self, settings: Settings, clock: Callable[[], float] = time.time, grader: Grader | None = None,
+                 availability: Callable[[], dict[str, Any]] | None = None):
         self.settings = settings
         self.clock = clock
         self.grader: Grader = grader or _default_grader
+        if availability is None:
+            availability = (grading_availability if grader is None else
+                            (lambda: {"available": True, "level": "injected", "required": "injected",
+                                      "reason": "a grader given by the caller"}))
+        self.availability = availability
         self.store: Any = None
         self.executor: Any = None
         self._session: Any = None
@@ -203,13 +224,7 @@ class CourseService:
 
     # -- life cycle -----------------------------------------------------------------
     def data_dir(self) -> Path:
-        if self.settings.data_dir:
-            return Path(self.settings.data_dir).expanduser()
-        u = make_url(self.settings.database_url)
-        db = u.database or ""
-        if u.get_backend_name() == "sqlite" and db and db != ":memory:" and not db.startswith("file:"):
-            return Path(db).expanduser().resolve().parent
-        return Path("data")
+        return self.settings.resolved_data_dir()
 
     def start(self, store: Any, executor: Any = None) -> None:
         """Attach to the started job store (same engine and tables) and settle the instructor credential."""
@@ -225,16 +240,7 @@ class CourseService:
         token, path, new = instructor_token(self.settings.instructor_token, self.data_dir())
         self._instructor_token, self.instructor_token_file = token, path
         self._pool = ThreadPoolExecutor(self.settings.grading_threads, thread_name_prefix="grading")
-        if path is None:
-            msg = "instructor credential: from LAB_INSTRUCTOR_TOKEN"
-        elif new:
-            msg = (f"instructor credential generated and stored in {path} (set LAB_INSTRUCTOR_TOKEN to choose "
-                   f"your own): {token}\n  sign in at /signin with it, or send 'Authorization: Bearer <token>' "
-                   "to the /api/instructor endpoints")
-        else:
-            msg = (f"instructor credential: stored in {path}; sign in at /signin with it, or send "
-                   "'Authorization: Bearer <token>'")
-        print(msg, file=sys.stderr, flush=True)
+        print(first_start_message(path, new), file=sys.stderr, flush=True)
 
     def stop(self) -> None:
         if getattr(self, "_own_executor", None) is not None:
@@ -500,11 +506,25 @@ class CourseService:
         return s.scalar(select(func.count()).select_from(SubmissionRow).where(
             SubmissionRow.student_id == student_id, SubmissionRow.exercise_id == exercise_id)) or 0
 
+    def require_grading(self) -> None:
+        """503 with the reason when student code cannot be confined here (nothing is graded or counted)."""
+        status = self.grading_status()
+        if not status["available"]:
+            raise CourseError(503, (), f"grading is unavailable: {status['reason']}", "grading_unavailable")
+
+    def grading_status(self) -> dict[str, Any]:
+        """The grader's availability (``available``, ``level``, ``required``, ``reason``) for /api/health."""
+        return self.availability()
+
     async def _grade(self, ex: Exercise, source: str, only: Optional[list[str]]) -> Report:
         if self._pool is None:
             raise CourseError(503, (), "the server is starting or stopping; try again", "unavailable")
+        await asyncio.to_thread(self.require_grading)  # may probe the sandbox: off the event loop
         # Grading blocks for seconds (it waits for the sandboxed processes): a worker thread, not the loop.
-        return await asyncio.wrap_future(self._pool.submit(self.grader, ex, source, only))
+        try:
+            return await asyncio.wrap_future(self._pool.submit(self.grader, ex, source, only))
+        except GradingUnavailable as exc:
+            raise CourseError(503, (), f"grading is unavailable: {exc.reason}", "grading_unavailable") from None
 
     async def run(self, exercise_id: str, source: str, p: Principal) -> dict[str, Any]:
         """Run the checks the caller may see on ``source``; nothing is recorded."""
@@ -760,6 +780,8 @@ class CourseService:
     def _start_job(self, kind: str, exercise_id: Optional[str], loc: tuple[Any, ...],
                    submit: Callable[[Any], str], total: int) -> dict[str, Any]:
         """Queue a batch or regrade job on the grading executor and remember it as a course job."""
+        if self.settings.grading_backend == "local":
+            self.require_grading()  # Celery workers check their own sandbox (a failing item is not scored)
         try:
             job_id = submit(self._need_executor())
         except ValueError as exc:

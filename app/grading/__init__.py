@@ -17,11 +17,13 @@ Design
   ``defined``, ``close()``). The default is
   :class:`~app.grading.runner.SandboxAdapter` around the project's sandbox
   (:mod:`app.sandbox`: namespaces, seccomp, an unprivileged uid, rlimits);
-  :class:`~app.grading.runner.SubprocessRunner` is the stand-in where that
-  is unavailable (a separate ``python -I`` process with rlimits, binary
-  framing over pipes, wall-clock time-outs, kill on hang;
-  ``LAB_GRADER_RUNNER=subprocess`` forces it). Every check gets a fresh
-  process; checks run two at a time.
+  :class:`~app.grading.runner.SubprocessRunner` is an unconfined runner for
+  trusted code (a separate ``python -I`` process with rlimits, binary
+  framing over pipes, wall-clock time-outs, kill on hang; the server uses it
+  only with ``LAB_GRADER_RUNNER=unconfined`` and
+  ``LAB_ALLOW_UNCONFINED_GRADING=true``). When the sandbox cannot run,
+  grading fails closed (:class:`~app.grading.runner.GradingUnavailable`).
+  Every check gets a fresh process; checks run two at a time.
 * **Check types** (:mod:`app.grading.checks`), all trusted code:
   ``alpha_beta_model`` (alpha, beta vs M and V + G + F at sampled states of
   the valid domain, feedback naming the wrong or missing term),
@@ -52,9 +54,9 @@ from app.grading.exercise import Exercise, ExerciseNotFound, list_exercises, loa
 from app.grading.examples import Example, ExampleNotFound, list_examples, load_example
 from app.grading.grade import grade, grade_file
 from app.grading.report import CheckResult, Report
-from app.grading.runner import (Runner, SandboxAdapter, Session, StudentCodeError, SubprocessRunner,
-                                default_runner)
+from app.grading.runner import (GradingUnavailable, Runner, SandboxAdapter, Session, StudentCodeError,
+                                SubprocessRunner, default_runner, grading_availability)
 
 __all__ = ["Exercise", "ExerciseNotFound", "list_exercises", "load_exercise", "grade", "grade_file",
            "CheckResult", "Report", "Runner", "Session", "StudentCodeError", "SubprocessRunner", "SandboxAdapter",
-           "default_runner", "Example", "ExampleNotFound", "list_examples", "load_example"]
+           "default_runner", "GradingUnavailable", "grading_availability", "Example", "ExampleNotFound", "list_examples", "load_example"]

@@ -10,7 +10,7 @@ from typing import Any
 from app.grading.checks import run_check
 from app.grading.exercise import Exercise, load_exercise
 from app.grading.report import CheckResult, Report
-from app.grading.runner import Runner, StudentCodeError, default_runner
+from app.grading.runner import GradingUnavailable, Runner, StudentCodeError, default_runner
 
 __all__ = ["grade", "grade_file"]
 
@@ -39,6 +39,9 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
 
     Never raises because of the submission: syntax errors, exceptions,
     NaN, wrong shapes and time-outs become failed checks with the reason.
+    Fails closed when the runner cannot run student code at all (no
+    confinement, a sandbox fault): :class:`GradingUnavailable` is raised and
+    no report is made, so nothing can be recorded as a score.
     ``only`` restricts grading to the checks with these names (for tests
     and for a quick "run the visible checks" button). ``workers`` groups of
     checks run at a time.
@@ -100,9 +103,10 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
         first = runner.start(source, timeout=budget)
     except StudentCodeError as exc:
         return _fail_all(ex, str(exc), start, str(exc), checks)
-    except Exception as exc:  # noqa: BLE001 - the runner itself failed: not the student's fault
-        msg = f"the grader could not start your code (not your fault; please tell the instructor): {exc}"
-        return _fail_all(ex, msg, start, msg, checks)
+    except GradingUnavailable:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the runner itself failed: not the student's fault, no score
+        raise GradingUnavailable(f"the grader could not start the submission: {type(exc).__name__}: {exc}") from exc
     by_name: dict[str, CheckResult] = {}
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         futures = [pool.submit(run_group, g, first if i == 0 else None) for i, g in enumerate(groups)]
@@ -114,6 +118,9 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
                 for check in group:
                     by_name.setdefault(check.name, CheckResult(check.name, check.type, 0.0, check.points, False,
                                                                str(exc), check.visibility))
+            except GradingUnavailable:  # the sandbox broke down mid-way: a partial report would be wrong
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
             except Exception as exc:  # noqa: BLE001 - a runner fault must not sink the other checks
                 for check in group:
                     by_name.setdefault(check.name, CheckResult(

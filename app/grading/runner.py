@@ -15,12 +15,14 @@ for an exception, the line of their file).
 
 :class:`SandboxAdapter` wraps the project's sandbox (``app.sandbox``:
 bubblewrap namespaces, seccomp, an unprivileged uid, rlimits) and is the
-default when it is importable. :class:`SubprocessRunner` is the STAND-IN
-for machines without it: it starts ``python -I`` on ``_worker.py`` with
-resource limits (address space, CPU time, file size, no core files) in its
-own process group and talks to it over pipes. It does not drop privileges,
-block the network or hide the file system; run the grader itself in a
-container or under the sandbox for untrusted submissions.
+default. :class:`SubprocessRunner` is an UNCONFINED runner for trusted code
+(tests of the grader itself, an instructor's own files): it starts
+``python -I`` on ``_worker.py`` with resource limits (address space, CPU
+time, file size, no core files) in its own process group and talks to it
+over pipes. It does not drop privileges, block the network or hide the file
+system, so the server uses it only with LAB_GRADER_RUNNER=unconfined and
+LAB_ALLOW_UNCONFINED_GRADING=true. When the sandbox cannot start, grading
+fails closed: :class:`GradingUnavailable`, and nothing is recorded.
 
 Framing (both directions): a 4-byte big-endian header length, a UTF-8 JSON
 header, then for each shape in ``header["arrays"]`` the array's raw
@@ -43,12 +45,13 @@ from typing import Any, Protocol, Sequence
 
 import numpy as np
 
-from app.sandbox.errors import (BadReturnValue, MissingFunction, SubmissionCrashed, SubmissionError,
+from app.sandbox.errors import (BadReturnValue, MissingFunction, SandboxError, SubmissionCrashed, SubmissionError,
                                 SubmissionTimeout)
+from app.settings import SandboxSettings, UnconfinedRefused
 
 __all__ = ["StudentCodeError", "StudentException", "StudentTimeout", "StudentBadOutput", "StudentCrashed",
            "Session", "Runner", "SubprocessRunner", "SubprocessSession", "SandboxAdapter", "default_runner",
-           "check_output"]
+           "check_output", "GradingUnavailable", "grading_availability"]
 
 _WORKER = Path(__file__).with_name("_worker.py")
 
@@ -318,24 +321,57 @@ class SandboxAdapter:
     def start(self, source: str, timeout: float | None = None) -> Session:
         try:
             return self._runner.start(source, timeout=timeout)
+        except SandboxError as exc:  # the sandbox's fault, never the student's: grade nothing
+            raise GradingUnavailable(f"the sandbox could not start: {exc}") from None
         except SubmissionError as exc:
             raise type(exc)(f"your file could not be loaded: {exc}", function=exc.function,
                             student_traceback=exc.student_traceback, line=exc.line, exc_type=exc.exc_type) from None
 
 
-def default_runner() -> Runner:
-    """The runner the grader uses when none is given.
+class GradingUnavailable(RuntimeError):
+    """Student code cannot be run here (no confinement, a sandbox fault): nothing may be graded or recorded.
 
-    The project's sandbox (:class:`SandboxAdapter`) when ``app.sandbox`` is
-    importable, else the stand-in :class:`SubprocessRunner`. The environment
-    variable ``LAB_GRADER_RUNNER`` = ``sandbox`` or ``subprocess`` forces one.
+    ``reason`` is one sentence for the operator and the API's 503 answer.
     """
-    choice = os.environ.get("LAB_GRADER_RUNNER", "").strip().lower()
-    if choice == "subprocess":
-        return SubprocessRunner()
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+def grading_availability(refresh: bool = False) -> dict[str, Any]:
+    """``{"available", "level", "required", "reason"}``: whether :func:`default_runner` can grade here.
+
+    The sandbox's answer (:func:`app.sandbox.availability`) under
+    LAB_SANDBOX_LEVEL; with LAB_GRADER_RUNNER=unconfined (allowed by
+    LAB_ALLOW_UNCONFINED_GRADING) the level is ``"none"`` and the reason says so.
+    """
+    from app.sandbox import availability
+
     try:
-        return SandboxAdapter()
-    except ImportError:
-        if choice == "sandbox":
-            raise
-        return SubprocessRunner()
+        unconfined = SandboxSettings().unconfined()
+    except UnconfinedRefused as exc:
+        return {"available": False, "level": None, "required": "unconfined", "reason": str(exc)}
+    if unconfined:
+        return {"available": True, "level": "none", "required": "unconfined",
+                "reason": "LAB_GRADER_RUNNER=unconfined: student code runs WITHOUT confinement"}
+    return availability(refresh).as_dict()
+
+
+def default_runner() -> Runner:
+    """The runner the grader uses when none is given: the project's sandbox (:class:`SandboxAdapter`).
+
+    LAB_GRADER_RUNNER=unconfined, allowed by LAB_ALLOW_UNCONFINED_GRADING=true,
+    gives the unconfined :class:`SubprocessRunner` instead (trusted code only).
+
+    Raises
+    ------
+    GradingUnavailable
+        LAB_GRADER_RUNNER=unconfined without the permission to use it.
+    """
+    try:
+        if SandboxSettings().unconfined():
+            return SubprocessRunner()
+    except UnconfinedRefused as exc:
+        raise GradingUnavailable(str(exc)) from None
+    return SandboxAdapter()

@@ -14,7 +14,7 @@ from typing import Any, Optional
 from sqlalchemy import JSON, Float, ForeignKey, Index, Integer, String, Text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-__all__ = ["Base", "JobRow", "JobItemRow"]
+__all__ = ["Base", "JobRow", "JobItemRow", "StoreProbeRow"]
 
 
 class Base(DeclarativeBase):
@@ -63,3 +63,13 @@ class JobItemRow(Base):
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     started_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
     finished_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
+
+
+class StoreProbeRow(Base):
+    """One row the server rewrites to find out whether the database accepts writes (``/api/health``)."""
+
+    __tablename__ = "store_probe"
+
+    key: Mapped[str] = mapped_column(String(32), primary_key=True)
+    written_at: Mapped[float] = mapped_column(Float)
+    writer: Mapped[str] = mapped_column(String(64))

@@ -56,8 +56,34 @@ export async function whoami() {
   }
 }
 
+/** A banner under the header when the server cannot grade or store (from /api/health), once per page. */
+export async function showServiceBanner() {
+  if (document.getElementById("service-banner")) return;
+  let health;
+  try {
+    const resp = await fetch("/api/health", { headers: { accept: "application/json" }, credentials: "same-origin" });
+    health = await resp.json();
+  } catch { return; /* the server is down: every request says so */ }
+  const problems = [];
+  if (health && health.grading && !health.grading.available) {
+    problems.push([el("strong", {}, "Grading is unavailable on this server:"),
+      " code cannot be run or submitted here; the playground still works.", el("br"),
+      el("span", { class: "small" }, `Why: ${health.grading.reason}`)]);
+  }
+  if (health && health.database && !health.database.writable) {
+    problems.push([el("strong", {}, "The server cannot save anything right now."), el("br"),
+      el("span", { class: "small" }, `Why: ${health.database.reason || "unknown"}`)]);
+  }
+  if (!problems.length) return;
+  const banner = el("div", { id: "service-banner", class: "service-banner", role: "alert" },
+    ...problems.map((parts) => el("p", {}, ...parts)));
+  const header = document.querySelector("header.top");
+  if (header) header.after(banner); else document.body.prepend(banner);
+}
+
 /** The header's sign-in state: "Signed in as ..." + sign out, or a sign-in link. */
 export function showIdentity(me) {
+  showServiceBanner();
   const box = document.getElementById("whoami");
   if (!box) return;
   if (me.role === "anonymous") {

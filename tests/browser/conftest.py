@@ -7,6 +7,7 @@ failure. Screenshots go to ``tests/browser/artifacts/`` (git-ignored).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -60,14 +61,15 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(scope="session")
-def server() -> Iterator[str]:
-    """Base URL of a real server (uvicorn in a subprocess) with a temporary SQLite database."""
-    _require_browser()
+@contextlib.contextmanager
+def run_server(**extra_env: str) -> Iterator[str]:
+    """A real server (uvicorn in a subprocess) with a temporary SQLite database; yields its base URL.
+
+    ``extra_env`` is added to the server's environment (e.g. a PATH without bubblewrap)."""
     tmp = tempfile.mkdtemp(prefix="lab-browser-")
     port = _free_port()
     env = dict(os.environ, LAB_DATABASE_URL=f"sqlite:///{tmp}/lab.db", LAB_WORKERS="2", LAB_RESUME_JOBS="false",
-               LAB_INSTRUCTOR_TOKEN=INSTRUCTOR_TOKEN, LAB_DATA_DIR=tmp)
+               LAB_INSTRUCTOR_TOKEN=INSTRUCTOR_TOKEN, LAB_DATA_DIR=tmp, **extra_env)
     log = open(Path(tmp) / "server.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1", "--port", str(port),
                              "--log-level", "warning"], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -85,18 +87,6 @@ def server() -> Iterator[str]:
             log.close()
             raise RuntimeError(f"the server did not start: {(Path(tmp) / 'server.log').read_text()[-2000:]}")
         time.sleep(0.2)
-    # Warm up: the worker processes start (and import numpy, scipy ...) right after the server does;
-    # one tiny simulation waits for a worker, so page timings do not measure that start-up.
-    tiny = {"model": {"name": "one_link_arm"}, "controller": {"name": "computed_torque"},
-            "trajectory": {"type": "setpoint", "q": [0.1]}, "duration": 0.05, "servo_rate": 100}
-    req = urllib.request.Request(f"{url}/api/simulations", json.dumps(tiny).encode(), {"content-type": "application/json"})
-    for path in ("/api/chapter", "/api/presets"):
-        urllib.request.urlopen(f"{url}{path}", timeout=30).read()
-    try:  # numba may be compiling its kernels (minutes on a busy machine): not fatal here
-        urllib.request.urlopen(req, timeout=150).read()
-    except OSError:
-        pass
-    time.sleep(1.0)
     try:
         yield url
     finally:
@@ -107,6 +97,26 @@ def server() -> Iterator[str]:
             proc.kill()
         log.close()
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def server() -> Iterator[str]:
+    """Base URL of a real server (uvicorn in a subprocess) with a temporary SQLite database."""
+    _require_browser()
+    with run_server() as url:
+        # Warm up: the worker processes start (and import numpy, scipy ...) right after the server does;
+        # one tiny simulation waits for a worker, so page timings do not measure that start-up.
+        tiny = {"model": {"name": "one_link_arm"}, "controller": {"name": "computed_torque"},
+                "trajectory": {"type": "setpoint", "q": [0.1]}, "duration": 0.05, "servo_rate": 100}
+        req = urllib.request.Request(f"{url}/api/simulations", json.dumps(tiny).encode(),
+                                     {"content-type": "application/json"})
+        for path in ("/api/chapter", "/api/presets"):
+            urllib.request.urlopen(f"{url}{path}", timeout=30).read()
+        try:  # numba may be compiling its kernels (minutes on a busy machine): not fatal here
+            urllib.request.urlopen(req, timeout=150).read()
+        except OSError:
+            pass
+        yield url
 
 
 @pytest.fixture(scope="session")
