@@ -12,7 +12,7 @@ import time
 import zipfile
 
 
-from test_api_support import ROOT, client_for, settings_for
+from test_api_support import ROOT, client_for, settings_for, wait_status
 
 EX = "exercise_10_10"
 
@@ -26,14 +26,7 @@ def _zip(files: dict[str, str]) -> bytes:
 
 
 def _wait(client, url, headers, timeout=180.0):
-    deadline = time.monotonic() + timeout
-    while True:
-        r = client.get(url, headers=headers)
-        assert r.status_code == 200, r.text
-        if r.json()["status"] in ("done", "cancelled", "failed"):
-            return r.json()
-        assert time.monotonic() < deadline, r.json()
-        time.sleep(0.2)
+    return wait_status(client, url, headers, timeout=timeout, poll=0.2)
 
 
 def test_batch_upload_recorded_once_regrade_and_similarity(tmp_path):

@@ -388,6 +388,12 @@ def _run_tracking(check: TrackingCheck, ctx: Context) -> CheckResult:
             ref = simulate_trusted(ctx.exercise.meta.model, params, dict(check.reference_controller), traj,
                                    estimate=check.reference_estimate or None, q0=case.q0, qd0=case.qd0,
                                    duration=case.duration, disturbance=case.disturbance)
+            if check.max_deviation is not None and not (ref.ok and len(ref.t) == len(res.t)):
+                # Fail closed: a deviation that cannot be measured is a grader fault (run_check turns it
+                # into a failed check, reason "grader_error"), never a free pass for the student.
+                why = ref.message if not ref.ok else f"{len(ref.t)} ticks instead of {len(res.t)}"
+                raise RuntimeError(f"{label}: the trusted reference run failed ({why}), so max_deviation "
+                                   "could not be evaluated")
             if ref.ok and len(ref.t) == len(res.t):
                 ref_dev = float(np.max(np.abs(e - ref.error)))
                 series["reference law"] = ref.error

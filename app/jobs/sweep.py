@@ -17,7 +17,7 @@ from typing import Any, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from app.sim.scenario import Scenario
+from app.sim.scenario import Scenario, tick_count, tick_limit_message
 
 __all__ = ["SweepRequest", "SweepRun", "SweepError", "expand_sweep", "deep_merge", "set_path", "flatten",
            "MAX_GRID_VALUES"]
@@ -223,11 +223,9 @@ def expand_sweep(request: SweepRequest, max_runs: int, max_ticks: int | None = N
                     errors.append((loc, msg))
                 repeats[key].append(i)
         else:
-            ticks = sc.duration * sc.servo_rate * sc.substeps
+            ticks = tick_count(sc)
             if max_ticks is not None and ticks > max_ticks:
-                errors.append((("runs", i, "duration"),
-                               f"duration x servo_rate x substeps = {ticks:.0f} integration steps exceeds the "
-                               f"server's limit of {max_ticks}"))
+                errors.append((("runs", i, "duration"), tick_limit_message(ticks, max_ticks, server=True)))
             runs.append(SweepRun(index=i, params=params, scenario=doc))
         if len(errors) >= max_errors:
             break

@@ -33,13 +33,25 @@ from app.sim.trajectories import TrajectorySpec
 
 __all__ = ["Scenario", "ModelSpec", "EstimateSpec", "ControllerSpec", "InitialState", "NoiseSpec",
            "BuiltScenario", "run_scenario", "resolve_engine", "fast_path_supports", "hybrid_supports", "MAX_TICKS",
-           "Engine"]
+           "Engine", "tick_count", "tick_limit_message"]
 
 #: Which implementation runs a scenario (the results agree to 1e-12, tests/test_fast_path.py).
 Engine = Literal["auto", "fast", "hybrid", "plain"]
 
 #: Upper bound on duration x servo_rate x substeps, so one request cannot hog a worker.
 MAX_TICKS = 200_000
+
+
+def tick_count(scenario: Any) -> float:
+    """Integration steps of a run: duration x servo_rate x substeps (of a :class:`Scenario` or the like)."""
+    return scenario.duration * scenario.servo_rate * scenario.substeps
+
+
+def tick_limit_message(ticks: float, limit: int, *, server: bool = False) -> str:
+    """Why a run of ``ticks`` integration steps is refused: over ``limit`` (the server's, or this library's)."""
+    whose = "the server's limit" if server else "the limit"
+    return (f"duration x servo_rate x substeps = {ticks:.0f} integration steps exceeds {whose} of {limit}; "
+            "shorten the run or lower the rate")
 
 
 
@@ -162,10 +174,9 @@ class Scenario(_Spec):
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":
         n = MODELS.get(self.model.name)(self.model.params).n
-        ticks = self.duration * self.servo_rate * self.substeps
+        ticks = tick_count(self)
         if ticks > MAX_TICKS:
-            raise ValueError(f"duration x servo_rate x substeps = {ticks:.0f} integration steps exceeds the limit of "
-                             f"{MAX_TICKS}; shorten the run or lower the rate")
+            raise ValueError(tick_limit_message(ticks, MAX_TICKS))
         if self.trajectory.dim != n:
             raise ValueError(f"trajectory: has {self.trajectory.dim} joint(s) but model {self.model.name!r} has {n}")
         for name in ("q", "qd"):

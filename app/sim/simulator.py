@@ -140,10 +140,15 @@ def karnopp_friction(plant: Model, q: np.ndarray, qd: np.ndarray, applied: np.nd
     return f, stuck
 
 
+def _applied(plant: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Everything but friction on the right of M qdd = ...: ``tau - V - G`` (``tau`` includes tau_d)."""
+    return tau - plant.velocity_terms(q, qd) - plant.gravity(q)
+
+
 def _acceleration(plant: Model, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,
                   stick_velocity: float) -> np.ndarray:
     """qdd of the true plant with the Karnopp friction model."""
-    applied = tau - plant.velocity_terms(q, qd) - plant.gravity(q)
+    applied = _applied(plant, q, qd, tau)
     f, _ = karnopp_friction(plant, q, qd, applied, stick_velocity)
     return plant.solve_mass(q, qd, applied - f)
 
@@ -161,7 +166,7 @@ def _settle(plant: Model, t: float, q: np.ndarray, qd: np.ndarray, v_before: np.
         return
     qd[(c > 0) & (v_before * qd < 0)] = 0.0
     if np.any((np.abs(qd) < stick_velocity) & (c > 0)):
-        applied = tau + dist(t) - plant.velocity_terms(q, qd) - plant.gravity(q)
+        applied = _applied(plant, q, qd, tau + dist(t))
         _, stuck = karnopp_friction(plant, q, qd, applied, stick_velocity)
         qd[stuck] = 0.0
 
