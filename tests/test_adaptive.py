@@ -150,21 +150,48 @@ def test_slotine_li_lyapunov_function_never_increases():
 
 def test_adaptive_laws_refuse_bad_parameters_and_keep_the_estimate_physical():
     """psi must stay below kv (strict positive realness) and gamma must fit the parameter count.
-    A violent update (gamma = 1 on every parameter: the small inertia I is driven hard through
-    M-hat^-1) would push I below s^2/mu, where M-hat is no longer positive definite; the
+    On an arm whose true parameters lie close to the edge of the physical set, the update pushes
+    the estimate across I mu = s^2, where M-hat would stop being positive definite; the
     projection keeps every estimate physically consistent (m1 + mu > mu > 0, I mu > s^2), so
-    M-hat stays invertible and the run completes."""
+    M-hat stays invertible and the whole 3 s run completes (status "ok", every tick), while the
+    same run without the projection stops at t = 0.01 s on a singular M-hat."""
     with pytest.raises(InputError, match="psi must be below kv"):
         get_controller("adaptive_computed_torque", ESTIMATE, {"psi": 25.0})
     with pytest.raises(InputError, match="one per parameter m1_plus_mu, mu, s3, I3"):
         get_controller("slotine_li", ESTIMATE, {"gamma": [1.0, 2.0]})
-    ctl = get_controller("adaptive_computed_torque", ESTIMATE, {"gamma": 1.0}, dt=1 / 500)
-    q0, qd0, _ = PATH.evaluate(0.0)
-    res = simulate(PLANT, ctl, PATH, q0, qd0, 1.0, 500)
-    assert res.status in ("ok", "diverged"), res.message
+    # Why this arm, path and gain. m2 and m3 small and link 3 nearly a point mass put the true
+    # theta = [6.7, 2.1, 0.4, 0.081] close to the edge (I mu - s^2 = 0.0101; the estimate with half
+    # the payload: 0.0051), so a gentle update (gamma 0.05 at 1 kHz) already reaches it: measured
+    # active on 50 of 3001 ticks from the 6th on. On the edge link 3 is a point mass, and M-hat is
+    # singular only where it lines up with link 2 (q3 = 0 or pi); the path keeps q3 in [0.8, 1.6],
+    # so M-hat stays well conditioned there (smallest eigenvalue measured 0.023, the plant's own
+    # 0.024). Not the tests' usual arm: with the payload-only error of PLANT the edge is reached
+    # only by violent gains (gamma = 1), which drive I and s down along the edge towards I = s = 0
+    # where M-hat, positive definite but nearly singular, makes W = M-hat^-1 Y explode (that run
+    # diverges at t = 0.038 s). This 3 s run, measured, completes for gamma 0.05 - 1 at 1 kHz (7
+    # values tried) and for gamma 0.05 at 250 Hz - 2 kHz; run for 8 s, gains from ~0.12 up slide
+    # the same way and diverge near t = 5 s. A law robust to that is a separate matter; this test holds what the
+    # projection guarantees.
+    plant = get_model("three_link_arm", {"m2": 0.05, "m3": 0.05, "izz3": 1e-3, "payload_mass": 2.0})
+    estimate = plant.with_params(payload_mass=1.0)
+    path = parse_trajectory({"type": "sinusoid", "offset": [0.3, -0.5, 1.2], "amplitude": [0.6, 0.5, 0.4],
+                             "frequency": [0.37, 0.53, 0.71]})
+    q0, qd0, _ = path.evaluate(0.0)
+    ctl = get_controller("adaptive_computed_torque", estimate, {"gamma": 0.05}, dt=1 / 1000)
+    res = simulate(plant, ctl, path, q0, qd0, 3.0, 1000)
+    assert res.status == "ok", res.message
     th = res.signals["theta_hat"]
+    assert th.shape == (3001, 4)                                     # the whole run, every tick
     assert np.all(th[:, 0] > th[:, 1]) and np.all(th[:, 1] > 0) and np.all(th[:, 3] * th[:, 1] > th[:, 2] ** 2)
-    assert np.any(th[:, 3] * th[:, 1] < 1.001 * th[:, 2] ** 2)      # the projection was active
+    assert np.sum(th[:, 3] * th[:, 1] < 1.001 * th[:, 2] ** 2) >= 10   # the projection was active (measured 50)
+    # M-hat positive definite at every tick, and not merely so: within 2x of the plant's smallest eigenvalue
+    eig = min(np.linalg.eigvalsh(ctl.regressor.mass_matrix(q, t))[0] for q, t in zip(res.q, th))
+    assert eig > 0.5 * min(np.linalg.eigvalsh(plant.mass_matrix(q))[0] for q in res.q)
+    # the counterfactual: the same run with the projection switched off loses M-hat's definiteness
+    bare = get_controller("adaptive_computed_torque", estimate, {"gamma": 0.05}, dt=1 / 1000)
+    bare.regressor.project = lambda theta: np.array(theta, dtype=float)
+    res = simulate(plant, bare, path, q0, qd0, 3.0, 1000)
+    assert res.status == "controller_error" and "not positive definite" in res.message, res.message
     assert set(CONTROLLERS.names()) >= {"slotine_li", "adaptive_computed_torque"}
 
 

@@ -32,15 +32,36 @@ ARM2 = get_model("two_link_arm", {"g": 0.0})
 GRID2 = configuration_grid(ARM2, 13, joints=[1])
 
 
-def test_computed_torque_damping_is_exactly_one_everywhere():
-    """Computed torque, kv = 2 sqrt(kp): every quasi-static pole has zeta = 1 at every configuration
-    (eq. 10.18); scheduled gains Kp(q) = M(q) kp0 give the computed-torque poles (checked with
-    distinct poles, kv = 25, where eigenvalues are well conditioned: to 1e-9), fixed PD does not."""
+def test_computed_torque_damping_is_one_only_with_the_right_mass_matrix():
+    """Computed torque, kp = 100, kv = 2 sqrt(kp) = 20, is critically damped at every configuration
+    (eq. 10.18) because alpha = M-hat cancels the arm's M. Written as torque gains M-hat(q) kp,
+    M-hat(q) kv acting on the arm itself (the fixed-gain law of eq. 10.19), an estimate with every
+    mass and inertia scaled by c (M-hat = c M, the arms being linear in them) leaves
+    Edd + c kv Ed + c kp E = 0: zeta = sqrt(c), wn = sqrt(c kp). By hand: c = 1 gives 1 and 10 rad/s;
+    c = 0.64 gives 0.8 and 8 rad/s, poles -6.4 +- 4.8j; c = 1.44 gives modal zeta 1.2 (real poles
+    -12 (1.2 +- sqrt(0.44)), per-pole damping 1). Scheduled gains Kp(q) = M(q) kp0 give the
+    computed-torque poles (checked with distinct poles, kv = 25, where eigenvalues are well
+    conditioned: to 1e-9), fixed PD does not."""
     for arm in (ARM2, get_model("three_link_arm")):
         grid = configuration_grid(arm, 7, joints=range(1, arm.n))
-        pm = pole_map(arm, grid, 100.0, 20.0, "computed_torque")
-        assert np.abs(pm.damping - 1).max() < 1e-12 and np.abs(pm.modal_damping - 1).max() < 1e-12
-        assert np.abs(pm.natural_frequency - 10).max() < 1e-6
+        masses = {k: v for k, v in arm.params.model_dump().items() if k in ("m1", "m2", "m3", "izz3")}
+        for c in (1.0, 0.64, 1.44):
+            estimate = arm.with_params(**{k: c * v for k, v in masses.items()})
+            for q in grid:
+                m_hat = estimate.mass_matrix(q)
+                rep = quasi_static_poles(arm, q, 100.0 * m_hat, 20.0 * m_hat, "fixed")
+                assert np.abs(rep.modal_damping - np.sqrt(c)).max() < 1e-9, (c, q, rep.modal_damping)
+                assert np.abs(rep.modal_frequency - 10 * np.sqrt(c)).max() < 1e-9
+                if c < 1:
+                    assert np.abs(rep.poles.real + 6.4).max() < 1e-9
+                    assert np.allclose(np.sort(rep.poles.imag), np.repeat([-4.8, 4.8], arm.n), rtol=0, atol=1e-9)
+                    assert np.abs(rep.damping - 0.8).max() < 1e-9
+                elif c > 1:
+                    expected = -12 * (1.2 + np.array([1, -1]) * np.sqrt(0.44))
+                    assert np.allclose(np.sort(rep.poles.real), np.repeat(np.sort(expected), arm.n), rtol=0, atol=1e-9)
+                    assert np.abs(rep.poles.imag).max() < 1e-9
+                else:  # a repeated real pole -10, defective: eigvals splits it by ~sqrt(eps) (measured 3.2e-7)
+                    assert np.abs(rep.poles + 10).max() < 1e-5 and np.abs(rep.damping - 1).max() < 1e-9
         ct = pole_map(arm, grid, 100.0, 25.0, "computed_torque").poles
         sch = pole_map(arm, grid, 100.0, 25.0, "scheduled").poles
         assert np.abs(ct - sch).max() < 1e-9

@@ -14,8 +14,11 @@ import numpy as np
 import pytest
 
 from app.dynamics import MODELS
+from app.jobs.tasks import SIMULATION_TASK
+from app.main import create_app
 from app.sim.scenario import Scenario, run_scenario
-from test_api_support import (EXERCISE, ROOT, client_for, exercise, free_port, live_server, settings_for)
+from test_api_support import (EXERCISE, ROOT, client_for, exercise, free_port, live_server, settings_for,
+                              wait_until)
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +36,10 @@ def test_health(client):
     r = client.get("/api/health")
     assert r.status_code == 200
     body = r.json()
-    assert body["status"] == "ok" and body["database"] == "sqlite" and body["workers"] == 2
+    assert body["status"] == "ok" and body["workers"] == 2
+    assert body["database"] == {"backend": "sqlite", "writable": True, "reason": None}
+    # the suite runs where bubblewrap works (.ci/run installs it): grading says so, with its level
+    assert body["grading"]["available"] is True and body["grading"]["level"] == "bubblewrap", body["grading"]
 
 
 def test_models_list_every_registered_model_with_schema_and_defaults(client):
@@ -283,35 +289,43 @@ def test_simulation_time_limit(tmp_path):
 # -- concurrency and the real server -----------------------------------------------------------
 
 def test_health_answers_while_a_long_simulation_runs(tmp_path):
-    with live_server(settings_for(tmp_path)) as url, httpx.Client(base_url=url, timeout=60) as http:
+    """While one worker is busy with a long run (observed on the pool, not assumed after a sleep),
+    /api/health answers and a short run completes on the other worker; the long run is still
+    running after both, so neither waited for it. (How fast they answer is bench/'s business.)"""
+    settings = settings_for(tmp_path)
+    app = create_app(settings)
+    with live_server(settings, app=app) as url, httpx.Client(base_url=url, timeout=60) as http:
         http.post("/api/simulations", json=exercise(duration=0.05))  # warm the workers
+        pool = app.state.services.pool
+        submit = pool.submit
+
+        def tagging_submit(task, payload, **kw):  # mark the long run, so that pool.running() names it
+            if task == SIMULATION_TASK and payload["scenario"].get("duration") == 8.0:
+                kw["tag"] = "long run"
+            return submit(task, payload, **kw)
+
+        pool.submit = tagging_submit
+
+        def long_is_running() -> bool:
+            return "long run" in pool.running().values()
+
         long_result: dict = {}
 
         def long_run() -> None:
-            t0 = time.perf_counter()
             # engine "plain": seconds of work on one worker (the compiled loop would finish at once)
             long_result["body"] = http.post("/api/simulations", json=exercise(duration=8.0, engine="plain")).json()
-            long_result["s"] = time.perf_counter() - t0
 
         thread = threading.Thread(target=long_run)
         thread.start()
-        time.sleep(0.5)
-        health_times = []
+        wait_until(long_is_running, timeout=60, what="the long run starting on a worker")
         for _ in range(5):
-            t0 = time.perf_counter()
             assert http.get("/api/health").status_code == 200
-            health_times.append(time.perf_counter() - t0)
-            time.sleep(0.1)
         # A short simulation on the second worker is not queued behind the long one.
-        t0 = time.perf_counter()
         assert http.post("/api/simulations", json=exercise(duration=0.2, engine="plain")).json()["status"] == "ok"
-        short = time.perf_counter() - t0
-        assert thread.is_alive(), "the long run should still be running, or the test proves nothing"
-        thread.join(60)
-        print(f"\nlong run {long_result['s']:.1f} s; health max {max(health_times) * 1e3:.0f} ms; "
-              f"short run {short:.2f} s")
-        assert long_result["body"]["status"] == "ok"
-        assert max(health_times) < 0.5 and short < long_result["s"] / 2
+        assert long_is_running() and thread.is_alive(), "the long run ended first: the test proved nothing"
+        thread.join(120)
+        assert not thread.is_alive() and long_result["body"]["status"] == "ok"
+        assert not long_is_running()
 
 
 def test_cli_serves_with_no_subcommand(tmp_path):

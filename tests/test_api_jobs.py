@@ -11,10 +11,8 @@ import subprocess
 import sys
 import time
 
-import pytest
-
 from app.store import Store
-from test_api_support import ROOT, client_for, exercise, settings_for, wait_job
+from test_api_support import ROOT, client_for, exercise, settings_for, wait_job, wait_until
 
 # A short run (0.3 s simulated at 500 Hz: ~0.05 s of work) keeps the sweeps fast.
 BASE = exercise(duration=0.3, servo_rate=500)
@@ -181,13 +179,19 @@ def test_killed_worker_fails_only_its_run(tmp_path):
 
 def test_cancel(tmp_path):
     with client_for(settings_for(tmp_path, workers=1)) as c:
+        pool, executor = c.app.state.services.pool, c.app.state.services.executor
         job_id = c.post("/api/sweeps", json={"base": exercise(duration=1.0, engine="plain"),
                                              "grid": {"controller.params.kp": list(range(50, 70))}}).json()["job_id"]
         wait_job(c, job_id, until=("running",))
         r = c.delete(f"/api/jobs/{job_id}")
         assert r.status_code == 200 and r.json()["status"] == "cancelled"
         assert c.delete(f"/api/jobs/{job_id}").status_code == 409
-        time.sleep(0.3)
+
+        def nothing_of_the_job_left() -> bool:  # neither tracked by the runner nor queued or running in the pool
+            tags = [tag for tag in pool.running().values() if isinstance(tag, tuple)]
+            return job_id not in executor.in_flight() and all(tag[0] != job_id for tag in tags)
+
+        wait_until(nothing_of_the_job_left, timeout=30, what="the cancellation reaching the runner and the pool")
         runs = c.get(f"/api/jobs/{job_id}/results").json()["runs"]
         assert sum(run["status"] == "cancelled" for run in runs) >= 15
         assert {run["status"] for run in runs} <= {"ok", "cancelled"}
@@ -212,16 +216,21 @@ def test_progress_estimate(tmp_path):
     with client_for(settings_for(tmp_path, workers=1)) as c:
         job_id = c.post("/api/sweeps", json={"base": exercise(duration=0.5, engine="plain"),
                                              "grid": {"controller.params.kp": [50, 60, 70, 80, 90]}}).json()["job_id"]
-        deadline = time.monotonic() + 30
-        while True:
-            s = c.get(f"/api/jobs/{job_id}").json()
-            if 1 <= s["done"] < 5 and s["status"] == "running":
-                break
-            assert time.monotonic() < deadline and s["status"] != "done", s
+        # Right after the POST nothing has finished (a run is ~0.2 s of work): no estimate yet.
+        snaps = [c.get(f"/api/jobs/{job_id}").json()]
+        assert snaps[0]["done"] == 0 and snaps[0]["remaining_s"] is None, snaps[0]
+        deadline = time.monotonic() + 60
+        while snaps[-1]["status"] != "done":
+            assert time.monotonic() < deadline and snaps[-1]["status"] in ("queued", "running"), snaps[-1]
             time.sleep(0.02)
-        # The estimate is the mean time per finished run times the runs left.
-        assert s["remaining_s"] == pytest.approx(s["elapsed_s"] / s["done"] * (5 - s["done"]), rel=0.2)
-        wait_job(c, job_id)
+            snaps.append(c.get(f"/api/jobs/{job_id}").json())
+        assert all(s["remaining_s"] is None for s in snaps if s["done"] == 0)
+        partial = [s for s in snaps if s["status"] == "running" and 1 <= s["done"] < 5]
+        assert all(s["remaining_s"] > 0 for s in partial), partial      # an estimate once a run has finished
+        # it shrinks as runs finish: just after the first finish it is ~4 runs' time, just before the last ~1
+        first, last = partial[0], partial[-1]
+        assert last["done"] > first["done"] and last["remaining_s"] < first["remaining_s"], (first, last)
+        assert snaps[-1]["done"] == 5 and snaps[-1]["remaining_s"] == 0   # and nothing is left at the end
 
 
 def test_cli_sweep_writes_csv(tmp_path):

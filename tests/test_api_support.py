@@ -11,7 +11,7 @@ import threading
 import time
 import warnings
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 warnings.filterwarnings("ignore", message=".*httpx2.*")  # starlette's TestClient nudging towards httpx2
 
@@ -46,16 +46,38 @@ def client_for(settings: Settings) -> Iterator[TestClient]:
         yield client
 
 
-def wait_job(client: TestClient, job_id: str, timeout: float = 60.0, until: tuple[str, ...] = TERMINAL) -> dict:
+def wait_status(client: TestClient, url: str, headers: dict | None = None, timeout: float = 60.0,
+                until: tuple[str, ...] = TERMINAL, poll: float = 0.05) -> dict:
+    """Poll ``url`` (a job or batch status) until its ``status`` is one of ``until``; the last answer."""
     deadline = time.monotonic() + timeout
     while True:
-        r = client.get(f"/api/jobs/{job_id}")
+        r = client.get(url, headers=headers or {})
         assert r.status_code == 200, r.text
         status = r.json()
         if status["status"] in until:
             return status
-        assert time.monotonic() < deadline, f"job did not reach {until} in {timeout} s: {status}"
-        time.sleep(0.05)
+        assert time.monotonic() < deadline, f"{url} did not reach {until} in {timeout} s: {status}"
+        time.sleep(poll)
+
+
+def wait_job(client: TestClient, job_id: str, timeout: float = 60.0, until: tuple[str, ...] = TERMINAL) -> dict:
+    return wait_status(client, f"/api/jobs/{job_id}", timeout=timeout, until=until)
+
+
+def wait_until(predicate: Callable[[], Any], timeout: float = 60.0, what: str = "the condition",
+               poll: float = 0.02) -> Any:
+    """Poll ``predicate()`` until it is truthy and return its value; fail after ``timeout`` s.
+
+    For synchronising on state (a job running, a worker busy, a row written) instead of sleeping
+    and hoping: the deadline is generous because it only bounds a failure, never a pass.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        assert time.monotonic() < deadline, f"{what} did not happen within {timeout} s"
+        time.sleep(poll)
 
 
 def free_port() -> int:
@@ -65,13 +87,17 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def live_server(settings: Settings) -> Iterator[str]:
-    """A real uvicorn server on a free loopback port, in a thread; yields its base URL."""
+def live_server(settings: Settings, app: Any = None) -> Iterator[str]:
+    """A real uvicorn server on a free loopback port, in a thread; yields its base URL.
+
+    ``app`` (default: a new ``create_app(settings)``) lets a test keep a handle on the served app,
+    e.g. to watch its worker pool.
+    """
     import uvicorn
 
     port = free_port()
-    server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1", port=port,
-                                           log_level="warning", lifespan="on"))
+    app = app if app is not None else create_app(settings)
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     deadline = time.monotonic() + 30

@@ -23,7 +23,7 @@ import pytest
 from app.course.batch import GRADED, batch_results, submit_batch, wait
 from app.jobs import JobExecutor, LocalJobExecutor, LocalProcessPool
 from app.store import Store
-from test_api_support import fresh_schema, postgres_url
+from test_api_support import fresh_schema, postgres_url, wait_until
 from test_batch import comparable, make_entries
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,6 +101,19 @@ class Workers:
                 codes.append(None)
         self.forget()
         return codes
+
+    def drained(self) -> bool:
+        """Nothing of the private queue is left at the broker: no message waiting, and none delivered to a
+        worker but not yet acknowledged (acks_late: a message is acknowledged once its task has returned)."""
+        import json
+
+        import redis
+
+        r = redis.Redis.from_url(self.broker)
+        try:
+            return r.llen(self.queue) == 0 and all(json.loads(v)[2] != self.queue for v in r.hvals("unacked"))
+        finally:
+            r.close()
 
     def forget(self) -> None:
         """Remove the private queue's keys from Redis (the queue and kombu's bindings of it)."""
@@ -192,7 +205,9 @@ def test_celery_cancel_and_resume(cluster):
     final = wait(executor, interrupted, timeout=180, poll=0.1)
     assert final.status == "done" and final.done == 6
     assert [s for _, _, s, _ in batch_results(store, interrupted)] == [GRADED] * 6
-    time.sleep(0.5)  # the cancelled job's messages were consumed meanwhile: nothing of it ran
+    # every message of both jobs has been taken and acknowledged (a revoked one discarded, a cancelled
+    # item's a no-op), so a worker that were to run a cancelled item would have done so by now
+    wait_until(workers.drained, timeout=60, what="the workers consuming every message of the queue")
     job = store.get_job(cancelled)
     assert job.status == "cancelled" and {it.status for it in store.items(cancelled)} == {"cancelled"}
 

@@ -76,8 +76,8 @@ def chain(n: int) -> TestChain:
 
 
 def registry_model(name: str) -> Model:
-    if name not in MODELS:
-        pytest.skip(f"model {name!r} is not registered yet")
+    """The registered model ``name``; a missing registration (e.g. a rename) fails the test, never skips it."""
+    assert name in MODELS, f"model {name!r} is not registered (registered: {', '.join(MODELS.names())})"
     return MODELS.get(name)()
 
 

@@ -7,6 +7,8 @@ property, how to sample a velocity-dependent domain) are listed explicitly.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -132,10 +134,48 @@ def test_inverse_forward_round_trip(case):
         tau = model.inverse_dynamics(q, qd, qdd)
         # M is well conditioned here (cond < 1e3), so solving returns qdd to ~1e-13.
         np.testing.assert_allclose(model.forward_dynamics(q, qd, tau), qdd, rtol=0, atol=1e-10)
-        # and tau is eq. 10.12 term by term
-        expected = (model.mass_matrix(q, qd) @ qdd + model.velocity_terms(q, qd) + model.gravity(q)
-                    + model.smooth_friction(q, qd) + model.coulomb_level() * np.sign(qd))
-        np.testing.assert_allclose(tau, expected, rtol=0, atol=1e-12)
+
+
+#: The systems posed by the exercises (app.dynamics.exercise_systems) are not derived from a
+#: mechanism, so no power balance holds for them; each is checked against the book's equation,
+#: evaluated by hand at one state with the default parameters: name -> (q, qd, qdd, tau).
+BOOK_VALUES = {
+    # (2 sqrt(th) + 1) thdd + 3 thd^2 - sin(th) at th = 0.81: (2 * 0.9 + 1) * 2 + 3 * 0.25 - sin(0.81)
+    "exercise_10_1": ([0.81], [-0.5], [2.0], [5.6 + 0.75 - math.sin(0.81)]),
+    # 5 th thd + 2 thdd - 13 thd^3 + 5: 5 * 0.4 * 0.5 - 2 - 13 * 0.125 + 5
+    "exercise_10_2": ([0.4], [0.5], [-1.0], [2.375]),
+    # m1 l1^2 thdd1 + m1 l1 l2 thd1 thd2 = 0.5 - 6; m2 l2^2 (thdd1 + thdd2) + v2 thd2 = 2 - 1.5 (unit m, l; v2 = 0.5)
+    "exercise_10_5": ([0.3, -0.2], [2.0, -3.0], [0.5, 1.5], [-5.5, 0.5]),
+    # 5 x xd + 2 xdd - 12: -15 + 6 - 12
+    "exercise_10_10": ([1.5], [-2.0], [3.0], [-21.0]),
+    # a x^2 xd xdd + b xd^2 + c sin(x), a = b = c = 1: 4 * 0.5 * (-1) + 0.25 + sin(2)
+    "exercise_10_17": ([2.0], [0.5], [-1.0], [-1.75 + math.sin(2.0)]),
+    # m thdd + b thd^2 + c thd, m = b = c = 1: 0.5 + 4 - 2
+    "exercise_10_18": ([0.1], [-2.0], [0.5], [2.5]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BOOK_VALUES))
+def test_posed_systems_are_the_books_equations(name):
+    q, qd, qdd, tau = BOOK_VALUES[name]
+    np.testing.assert_allclose(MODELS.get(name)().inverse_dynamics(q, qd, qdd), tau, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("case", [c for c in ALL_CASES if c[0] not in BOOK_VALUES], ids=case_id)
+def test_inverse_dynamics_balances_power(case):
+    """qd . tau = dE/dt + qd . F along the motion (E = kinetic + potential, F the friction): the power put
+    in is what the energy gains plus what friction takes, which a missing, doubled or mis-signed term
+    of eq. 10.12 breaks. dE/dt by the five-point stencil of E(q + t qd, qd + t qdd): measured at most
+    4e-11 off (powers up to 60 W); a newly registered model that is not a rigid body fails here
+    until it is listed in BOOK_VALUES."""
+    model = build(*case)
+    rng = np.random.default_rng(3)
+    for _ in range(N_SAMPLES):
+        q, qd = sample_state(model, rng)
+        qdd = rng.uniform(-3, 3, model.n)
+        tau = model.inverse_dynamics(q, qd, qdd)
+        de_dt = derivative(lambda t: model.total_energy(q + t * qd, qd + t * qdd))
+        assert abs(qd @ tau - de_dt - qd @ model.friction(q, qd)) < 1e-9
 
 
 @pytest.mark.parametrize("case", ARM_CASES, ids=case_id)
@@ -277,7 +317,9 @@ def test_unforced_frictionless_plant_conserves_energy(case):
     # Drift is measured against the largest kinetic energy reached (the energy the motion
     # actually exchanges); the potential's zero is arbitrary so |E0| would be a poor scale.
     # RK4's error at dt = 1 ms and joint rates ~10 rad/s is ~(w dt)^4 ~ 1e-8 per unit time.
-    assert drift / ke_max < 1e-6
+    # Measured: at most 7.3e-9 (three-link arm with r3 and a payload; two-link 2.7e-9, the
+    # one-link arm, block and two-mass system 1e-11 or less); 1e-7 leaves a 14x margin.
+    assert drift / ke_max < 1e-7
 
 
 # -- the three-link closed form against an independent Lagrangian --------------------------

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -37,7 +36,8 @@ def test_render_markdown_and_math():
     assert "<script>" not in html and "&lt;script&gt;" in html  # raw HTML escaped...
     assert "<svg viewBox='0 0 1 1'><rect/></svg>" in html  # ...except the authors' SVG diagrams
     assert "$5 and $6" in html  # dollar amounts are not math
-    assert "math-error" in render_statement("$\\frac{$")  or "<math" in render_statement("$\\frac{$")
+    bad = render_statement("$\\frac{$")  # LaTeX latex2mathml cannot parse: shown as its source, not dropped
+    assert '<code class="math-error">\\frac{</code>' in bad and "<math" not in bad
 
 
 def test_every_statement_renders():
@@ -93,29 +93,34 @@ def test_run_real_grader_starter_and_solution(client):
 
 
 def test_server_answers_while_grading(client):
+    """A grading in progress (held open by the test until it has had its answers) does not stop
+    the server answering other requests; no sleeps and no time budget: if the requests waited for
+    the grading they would only return after the hold's 60 s safety timeout, with it over."""
     svc = client.app.state.course
     real = svc.grader
-    started = threading.Event()
+    started, release = threading.Event(), threading.Event()
+    out = {}
 
     def slow(ex, source, only):
         started.set()
-        time.sleep(1.5)
+        out["released"] = release.wait(60)  # the grading stays in progress until the test says so
         return real(ex, source, ["gains are critically damped with stiffness 20"])
 
     svc.grader = slow
     try:
-        out = {}
         t = threading.Thread(target=lambda: out.update(r=client.post(f"/api/exercises/{EX}/run",
                                                                      json={"source": "def gains():\n return 1, 2\n"})))
         t.start()
-        assert started.wait(10)
-        t0 = time.monotonic()
+        assert started.wait(60)
         assert client.get("/api/health").status_code == 200
         assert client.get(f"/api/exercises/{EX}").status_code == 200
-        assert time.monotonic() - t0 < 1.0 and t.is_alive()  # answered while the grading was still running
-        t.join(30)
+        assert t.is_alive() and "released" not in out  # answered while the grading was still running
+        release.set()
+        t.join(60)
+        assert out["released"] is True
         assert out["r"].status_code == 200 and out["r"].json()["checks"][0]["passed"] is False
     finally:
+        release.set()
         svc.grader = real
 
 

@@ -55,9 +55,11 @@ def rel_err(a, b) -> float:
 
 # -- equality with the closed forms ---------------------------------------------------------
 # Both sides evaluate a handful of trig functions and products of O(1) numbers,
-# so they agree to a few ulps of the largest term (~1e-15 relative); 1e-10 is
-# the required agreement and is far above round-off.
-CLOSED_TOL = 1e-10
+# so they agree to a few ulps of the largest term: measured at most 4.2e-15 relative
+# over the cases below (50 random states each). 1e-12 leaves a 200x margin for other
+# platforms' rounding, and a physical difference is far above it (a 1 g payload missing
+# on one side: 1.1e-3 measured).
+CLOSED_TOL = 1e-12
 
 CLOSED_FORM_CASES = [
     (TwoLinkArm, two_link_chain, {}),

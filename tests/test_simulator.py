@@ -167,12 +167,14 @@ def test_bad_controller_output_is_reported():
 
 
 def test_unforced_frictionless_arm_conserves_energy_in_the_simulator():
-    """Relative energy drift below 1e-6 over 5 s at 1 ms RK4 (the issue's bound), three-link arm."""
+    """Relative energy drift |E - E0| / |E0| over 5 s at 1 ms RK4, three-link arm: measured
+    2.1e-8; we require < 1e-7, a 5x margin that still catches a coarser step (500 Hz: 3.2e-7)
+    or a wrong velocity term (V 1% too large: 6e-2)."""
     arm = get_model("three_link_arm")
     res = simulate(arm, get_controller("open_loop", arm, {}, dt=1e-3), hold([0, 0, 0]),
                    [0.3, -0.2, 0.5], [1.0, -1.5, 2.0], 5.0, 1000)
     e = np.array([arm.total_energy(q, qd) for q, qd in zip(res.q, res.qd)])
-    assert np.abs(e - e[0]).max() / abs(e[0]) < 1e-6
+    assert np.abs(e - e[0]).max() / abs(e[0]) < 1e-7
 
 
 # --- the scenario document --------------------------------------------------------------

@@ -14,7 +14,7 @@ import time
 import pytest
 
 from app.store import Store
-from test_api_support import client_for, exercise, settings_for, wait_job
+from test_api_support import client_for, exercise, settings_for, wait_job, wait_until
 
 
 @pytest.fixture
@@ -103,8 +103,9 @@ def test_requeue_after_interruption(store):
 
 def test_status_timing_and_listing(store):
     a = store.create_job("sweep", "mod:task", _items(2))
-    time.sleep(0.01)
-    b = store.create_job("grading", "mod:task", _items(1))
+    created_a = store.get_job(a).created_at
+    wait_until(lambda: time.time() > created_a, timeout=10, what="the clock passing a's creation time")
+    b = store.create_job("grading", "mod:task", _items(1))  # so b is strictly newer than a, on any clock
     assert [j.id for j in store.list_jobs()] == [b, a]
     assert [j.id for j in store.active_jobs()] == [a, b]
     store.set_status(a, "running")
@@ -141,7 +142,7 @@ def test_sweep_through_the_api_on_this_backend(backend, tmp_path):
     settings = settings_for(tmp_path, database_url=url, database_schema=schema)
     base = exercise(duration=0.2, servo_rate=500)
     with client_for(settings) as c:
-        assert c.get("/api/health").json()["database"] == url.split(":")[0].split("+")[0]
+        assert c.get("/api/health").json()["database"]["backend"] == url.split(":")[0].split("+")[0]
         job_id = c.post("/api/sweeps", json={"base": base, "grid": {"servo_rate": [250, 500]}}).json()["job_id"]
         assert wait_job(c, job_id)["status"] == "done"
         runs = c.get(f"/api/jobs/{job_id}/results").json()["runs"]

@@ -66,12 +66,8 @@ def _grade(page, button: str) -> None:
     page.wait_for_function(f"Number(document.body.dataset.graded || 0) > {before}", timeout=GRADE_TIMEOUT_MS)
 
 
-def test_exercise_page_usable_quickly_and_accessible(page, server, artifacts):
-    page.goto(f"{server}/api/health")  # warm the browser: the measure is the page, not Chromium's start-up
+def test_exercise_page_usable_and_accessible(page, server, artifacts):
     _open_exercise(page, server)
-    ready_ms = float(page.evaluate("document.body.dataset.readyMs"))
-    slow = page.evaluate("""performance.getEntriesByType('resource').filter(e => e.duration > 100)
-        .map(e => `${new URL(e.name).pathname} ${Math.round(e.startTime)}+${Math.round(e.duration)} ms`)""")
     # the statement's math is MathML rendered by the server; the checks are listed, the hidden one counted
     assert page.locator("#statement math").count() > 0
     assert "alpha and beta cancel the model" in page.inner_text("#checks")
@@ -100,8 +96,8 @@ def test_exercise_page_usable_quickly_and_accessible(page, server, artifacts):
     page.keyboard.press("Escape")
     page.keyboard.press("Tab")
     assert page.evaluate("document.activeElement.id") == "run-checks"
-    # the code is kept in the browser: a reload restores it
-    page.wait_for_timeout(500)
+    # the code is kept in the browser (saved shortly after the last edit): a reload restores it
+    page.wait_for_function(f"localStorage.getItem('lab.code.{EXERCISE}') === 'def f():\\nreturn 1\\n'")
     page.reload()
     page.wait_for_selector("body[data-ready='1']")
     assert page.input_value("#code") == "def f():\nreturn 1\n"
@@ -113,12 +109,6 @@ def test_exercise_page_usable_quickly_and_accessible(page, server, artifacts):
     assert page.evaluate("document.documentElement.scrollWidth") <= 800
     page.screenshot(path=str(artifacts / "exercise-800.png"), full_page=True)
     assert not page.console_errors, page.console_errors
-    page.reload()
-    page.wait_for_selector("body[data-ready='1']")
-    again_ms = float(page.evaluate("document.body.dataset.readyMs"))
-    print(f"exercise page: usable {ready_ms:.0f} ms after navigation start (first visit; slow requests: {slow}), "
-          f"{again_ms:.0f} ms on a second visit")
-    assert ready_ms < 1500, f"exercise page took {ready_ms:.0f} ms"  # the goal (about 0.3 s idle)
 
 
 def test_anonymous_submit_asks_for_sign_in(page, server):
@@ -159,9 +149,6 @@ def test_student_submits_reference_solution_full_marks(page, server, students, a
     # the chapter map shows the score for this student
     page.goto(f"{server}/")
     page.wait_for_selector("body[data-ready='1']")
-    home_ms = float(page.evaluate("document.body.dataset.readyMs"))
-    print(f"home page (signed-in student, with statuses): usable {home_ms:.0f} ms after navigation start")
-    assert home_ms < 1500
     assert "12 / 12" in page.inner_text(f"[data-exercise='{EXERCISE}']")
     assert "not tried" in page.inner_text("[data-exercise='exercise_10_1']")
     page.screenshot(path=str(artifacts / "home-signed-in-1280.png"), full_page=True)
@@ -364,3 +351,26 @@ def test_sign_in_form_reports_a_wrong_code_next_to_the_field(page, server, stude
     page.evaluate(f"localStorage.removeItem('lab.code.{EXERCISE}')")
     unexpected = [e for e in page.console_errors if "status of 401" not in e]  # the wrong code's answer
     assert not unexpected, unexpected
+
+
+# -- wall-clock goals: deselected by default, run with pytest -m timing ----------------------------
+
+@pytest.mark.timing
+def test_pages_usable_within_goal(page, server, students):
+    """The goal: usable within 1.5 s in headless Chromium, measured in the page from navigation start
+    (about 0.3 s idle): the exercise page for a visitor, and the home page for a signed-in student,
+    whose chapter map carries the statuses."""
+    page.goto(f"{server}/api/health")  # warm the browser: the measure is the page, not Chromium's start-up
+    _open_exercise(page, server)
+    ready_ms = float(page.evaluate("document.body.dataset.readyMs"))
+    slow = page.evaluate("""performance.getEntriesByType('resource').filter(e => e.duration > 100)
+        .map(e => `${new URL(e.name).pathname} ${Math.round(e.startTime)}+${Math.round(e.duration)} ms`)""")
+    print(f"exercise page: usable {ready_ms:.0f} ms after navigation start (slow requests: {slow})")
+    assert ready_ms < 1500, f"exercise page took {ready_ms:.0f} ms"
+    _sign_in(page, server, "s102", students["s102"])
+    page.wait_for_selector("body[data-ready='1'] [data-exercise]")
+    page.reload()  # the measured visit: signed in, statuses fetched
+    page.wait_for_selector("body[data-ready='1'] [data-exercise]")
+    home_ms = float(page.evaluate("document.body.dataset.readyMs"))
+    print(f"home page (signed-in student, with statuses): usable {home_ms:.0f} ms after navigation start")
+    assert home_ms < 1500, f"home page took {home_ms:.0f} ms"

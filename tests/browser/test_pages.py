@@ -7,7 +7,6 @@ tests/browser/artifacts/ for a person to look at.
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 
@@ -27,14 +26,9 @@ def _open_playground(page, url: str) -> None:
     page.wait_for_function("document.body.dataset.ready === '1' && window.lab && window.lab.view", timeout=30_000)
 
 
-def test_home_page_lists_sections_quickly(page, server, artifacts):
-    # warm the browser's renderer and the connection first: the measure is the page, not Chromium's start-up
-    page.goto(f"{server}/api/health")
-    t0 = time.perf_counter()
+def test_home_page_lists_sections(page, server, artifacts):
     page.goto(f"{server}/")
     page.wait_for_selector("body[data-ready='1'] [data-section='10.9']")
-    elapsed = time.perf_counter() - t0
-    ready_ms = float(page.evaluate("document.body.dataset.readyMs"))  # navigation start -> chapter map drawn
     sections = page.eval_on_selector_all("[data-section]", "els => els.map(e => e.dataset.section)")
     assert [f"10.{i}" for i in range(1, 10)] == sections[:9]
     # the exercises that exist under exercises/ are listed with a status
@@ -44,9 +38,18 @@ def test_home_page_lists_sections_quickly(page, server, artifacts):
     page.set_viewport_size({"width": 800, "height": 900})
     page.screenshot(path=str(artifacts / "home-800.png"), full_page=True)
     assert not page.console_errors, page.console_errors
-    print(f"home page: usable {ready_ms:.0f} ms after navigation start; goto..ready {elapsed * 1000:.0f} ms")
-    # the goal: usable within 1.5 s in headless Chromium, measured in the page from navigation start
-    # (about 0.3 s on an idle machine, 0.5 s with the two cores loaded by other work)
+
+
+@pytest.mark.timing  # a wall-clock goal: deselected by default, run with pytest -m timing
+def test_home_page_usable_within_goal(page, server):
+    """The goal: usable within 1.5 s in headless Chromium, measured in the page from navigation start
+    to the chapter map drawn (about 0.3 s on an idle machine, 0.5 s with the two cores loaded)."""
+    # warm the browser's renderer and the connection first: the measure is the page, not Chromium's start-up
+    page.goto(f"{server}/api/health")
+    page.goto(f"{server}/")
+    page.wait_for_selector("body[data-ready='1'] [data-section='10.9']")
+    ready_ms = float(page.evaluate("document.body.dataset.readyMs"))
+    print(f"home page: usable {ready_ms:.0f} ms after navigation start")
     assert ready_ms < 1500, f"home page took {ready_ms:.0f} ms"
 
 
