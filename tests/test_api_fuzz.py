@@ -1,16 +1,24 @@
 """Schema-driven fuzzing of the whole API (schemathesis): no input may produce a 500.
 
-Schemathesis reads /openapi.json and lets hypothesis generate requests for every
-operation, valid and invalid. The server's limits are set tight (max_ticks 300, a
-5 s run limit, at most 10 sweep runs) so that the generated runs that are valid stay
-short; the example count per operation is bounded so the file runs in well under a minute.
+Schemathesis reads /openapi.json and, for every operation, gives a hypothesis
+strategy of requests (``APIOperation.as_strategy``, its documented API for
+plain ``@given`` tests), valid and invalid ones. This file does not use
+schemathesis' pytest plugin (``schemathesis.pytest``), which reaches into
+pytest's internals and broke with pytest 9.2: one ordinary pytest test per
+operation and generation mode instead. The server's limits are set tight
+(max_ticks 300, a 5 s run limit, at most 10 sweep runs) so that the generated
+runs that are valid stay short; the example count per operation is bounded.
 """
 
 from __future__ import annotations
 
+import shutil
+import tempfile
+
 import pytest
 import schemathesis
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, given, settings
+from schemathesis import GenerationMode
 from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import (content_type_conformance, response_schema_conformance,
                                                status_code_conformance)
@@ -18,28 +26,58 @@ from schemathesis.specs.openapi.checks import (content_type_conformance, respons
 from app.main import create_app
 from test_api_support import settings_for
 
+_DIR = tempfile.mkdtemp(prefix="lab-fuzz-")
+_APP = create_app(settings_for(_DIR, max_ticks=300, run_time_limit_s=5, max_sweep_runs=10, max_points=2000))
+_PATHS = _APP.openapi()["paths"]
+_OPERATIONS = [(path, method.upper()) for path, item in sorted(_PATHS.items())
+               for method in sorted(item) if method in ("get", "post", "put", "patch", "delete")]
+
+
+def _can_be_invalid(op: dict) -> bool:
+    """Whether an invalid request exists: a body, a required query parameter, or a constrained parameter.
+    A path parameter that is any string (an id) has no invalid value to generate."""
+    if op.get("requestBody"):
+        return True
+    for prm in op.get("parameters", []):
+        schema = {k: v for k, v in prm.get("schema", {}).items() if k not in ("title", "description")}
+        if (prm["in"] != "path" and prm.get("required")) or schema != {"type": "string"}:
+            return True
+    return False
+
+
+_CASES = [(p, m, mode) for p, m in _OPERATIONS for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE)
+          if mode is GenerationMode.POSITIVE or _can_be_invalid(_PATHS[p][m.lower()])]
+_CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
+
 
 @pytest.fixture(scope="module")
-def api_schema(tmp_path_factory):
-    app = create_app(settings_for(tmp_path_factory.mktemp("fuzz"), max_ticks=300, run_time_limit_s=5,
-                                  max_sweep_runs=10, max_points=2000))
-    services = app.state.services
+def api_schema():
+    services = _APP.state.services
     services.start()  # the ASGI transport does not run the lifespan
     try:
-        yield schemathesis.openapi.from_asgi("/openapi.json", app)
+        yield schemathesis.openapi.from_asgi("/openapi.json", _APP)
     finally:
         services.stop()
+        shutil.rmtree(_DIR, ignore_errors=True)
 
 
-schema = schemathesis.pytest.from_fixture("api_schema")
+def test_the_schema_lists_the_api():
+    # a guard against fuzzing nothing: the operations are read from the app's own schema
+    assert ("/api/simulations", "POST") in _OPERATIONS and ("/api/health", "GET") in _OPERATIONS
+    assert len(_OPERATIONS) >= 20
 
 
-@schema.parametrize()
-# derandomize: the same examples on every run, so CI is reproducible (a new seed is a code change).
-@settings(max_examples=50, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-def test_no_server_errors(case):
-    case.call_and_validate(checks=[not_a_server_error, status_code_conformance, content_type_conformance,
-                                   response_schema_conformance])
+@pytest.mark.parametrize("path,method,mode", _CASES, ids=[f"{m} {p} {mode.value}" for p, m, mode in _CASES])
+def test_no_server_errors(api_schema, path, method, mode):
+    operation = api_schema[path][method]
+
+    # derandomize: the same examples on every run, so CI is reproducible (a new seed is a code change).
+    @settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+    @given(case=operation.as_strategy(generation_mode=mode))
+    def check(case):
+        case.call_and_validate(checks=_CHECKS)
+
+    check()
 
 
 # -- positive cases: valid documents exercise the worker and the response assembly ----------------
