@@ -98,7 +98,9 @@ def _serve(args: argparse.Namespace) -> int:
 class _Progress:
     """A one-line progress bar on a terminal, occasional plain lines otherwise."""
 
-    def __init__(self, total: int, stream=sys.stderr):
+    def __init__(self, total: int, stream: Any = None):
+        # sys.stderr looked up now, not when the module was imported (it may have been replaced since)
+        stream = sys.stderr if stream is None else stream
         self.total, self.stream = total, stream
         self.tty = stream.isatty()
         self._last = -1.0
@@ -293,11 +295,11 @@ def _grade_batch(args: argparse.Namespace) -> int:
             executor.start()
         try:
             job_id = submit_batch(executor, entries, label=f"grade-batch {args.exercise} {args.dir}")
-        except RuntimeError as exc:  # the Celery broker is unreachable
-            print(exc, file=sys.stderr)
+        except RuntimeError as exc:  # the Celery broker is unreachable: the machine's fault, not the files'
+            print(f"nothing graded: {exc}", file=sys.stderr)
             executor.shutdown()
             store.close()
-            return 1
+            return EXIT_UNAVAILABLE
         if not _follow(executor, job_id, len(entries), pool):
             return 130
         results = batch_results(store, job_id)

@@ -4,7 +4,10 @@ Every plant obeys the rigid-body equation with friction (Craig, eq. 10.12)::
 
     tau = M(q) qdd + V(q, qd) + G(q) + F(q, qd)
 
-A model is split, in the spirit of Pinocchio's model/data split, into
+Parameters are kept apart from algorithms. (Pinocchio keeps a robot's
+constant parameters in ``Model``, per-call work buffers in ``Data`` and its
+algorithms as free functions; here the algorithms are methods and there are no
+buffers to keep, so only the first separation applies.) A model has
 
 * ``Params`` -- a frozen pydantic model of plain numbers (masses, lengths,
   friction coefficients, payload). It is data: JSON-serialisable, validated,

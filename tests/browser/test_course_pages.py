@@ -295,8 +295,8 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
     assert "tests" in gs and "score" in gs
     page.screenshot(path=str(artifacts / "instructor-1280.png"), full_page=True)
     page.set_viewport_size({"width": 800, "height": 900})
-    page.wait_for_timeout(600)  # plotly follows the window's size
-    assert page.evaluate("document.documentElement.scrollWidth") <= 800
+    # plotly follows the window's size (debounced): wait for the page to fit, on state
+    page.wait_for_function("document.documentElement.scrollWidth <= 800", timeout=10_000)
     page.screenshot(path=str(artifacts / "instructor-800.png"), full_page=True)
     # Chromium logs the answers to the wrong token (401) and to the bad late penalty (422) itself
     unexpected = [e for e in page.console_errors if "status of 401" not in e and "status of 422" not in e]
@@ -344,7 +344,8 @@ def test_sign_in_form_reports_a_wrong_code_next_to_the_field(page, server, stude
     # the highlighted copy follows the textarea when a long file scrolls
     page.fill("#code", "\n".join(f"x{i} = {i}" for i in range(200)))
     page.evaluate("document.getElementById('code').scrollTop = 1500")
-    page.wait_for_timeout(100)
+    page.wait_for_function("document.querySelector('#editor .gutter').scrollTop === "
+                           "document.getElementById('code').scrollTop", timeout=10_000)
     tops = page.evaluate("[document.getElementById('code').scrollTop, document.querySelector('#editor pre.hl').scrollTop,"
                          " document.querySelector('#editor .gutter').scrollTop]")
     assert tops[0] > 1000 and tops[0] == tops[1] == tops[2], tops

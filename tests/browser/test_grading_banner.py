@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ARTIFACTS, _require_browser, run_server
+from browser_support import ARTIFACTS, _require_browser, run_server
 
 EX = "exercise_10_10"
 

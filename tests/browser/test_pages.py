@@ -10,6 +10,8 @@ import json
 
 import pytest
 
+from browser_support import painted
+
 #: Generous: a run of the programming exercise takes ~1-5 s on 2 busy cores; the 3-D animation ~1 s more.
 RUN_TIMEOUT_MS = 90_000
 
@@ -84,14 +86,12 @@ def test_playground_run_compare_share(page, server, artifacts, browser):
     assert tree["paths"] == ["actual", "desired"]
     # the animation plays: its time advances
     t1 = page.evaluate("window.lab.view.time")
-    page.wait_for_timeout(600)
-    t2 = page.evaluate("window.lab.view.time")
-    assert t2 > t1, (t1, t2)
+    page.wait_for_function("t => window.lab.view.time > t", arg=t1, timeout=10_000)
     # the error plot has the three joint errors and the ideal response, with data
     traces = page.evaluate("document.getElementById('plot-error').data.map(d => [d.name, d.x.length])")
     assert len(traces) >= 6 and all(n > 100 for _, n in traces), traces
     page.evaluate("window.lab.view.seek(2.5)")
-    page.wait_for_timeout(300)
+    painted(page)
     page.screenshot(path=str(artifacts / "playground-run-1280.png"), full_page=True)
 
     # downloads: the data CSV, and the standalone 3-D page, which plays offline from a file:// URL
@@ -141,10 +141,10 @@ def test_playground_run_compare_share(page, server, artifacts, browser):
     names = page.evaluate("document.getElementById('plot-error').data.map(d => d.name)")
     assert any(n.startswith("A ") for n in names) and any(n.startswith("B ") for n in names), names
     page.evaluate("window.lab.view.seek(2.5)")
-    page.wait_for_timeout(300)
+    painted(page)
     page.screenshot(path=str(artifacts / "playground-compare-1280.png"), full_page=True)
     page.set_viewport_size({"width": 800, "height": 900})
-    page.wait_for_timeout(500)
+    painted(page)
     page.screenshot(path=str(artifacts / "playground-compare-800.png"), full_page=True)
     unexpected = [e for e in page.console_errors if "status of 422" not in e]
     assert not unexpected, unexpected
