@@ -92,7 +92,7 @@ def ours(engine, rate: float = RATE, payload: float = 0.0, kp: float = KP):
 
 # -- (c): MuJoCo -------------------------------------------------------------------------
 def three_link_mjcf() -> str:
-    """The arm of app.dynamics.three_link as MJCF: hinges about z, links along x, gravity -y.
+    """The arm of app.arms.three_link as MJCF: hinges about z, links along x, gravity -y.
 
     Point masses get a tiny positive principal inertia (MuJoCo rejects zero);
     link 3 is a sphere-like body of inertia izz3 about its centre (only the z

@@ -12,7 +12,7 @@ the region of attraction contains every level set {v < 1/2 (kv / c)^2}.
 
 import numpy as np
 
-from app.dynamics import TwoLinkArm
+from lab import TwoLinkArm
 
 arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
 KP = np.array([50.0, 50.0])

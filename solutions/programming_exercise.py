@@ -8,7 +8,7 @@ kv = 2 sqrt(kp) = 20 is critically damped everywhere (eq. 10.18).
 
 import numpy as np
 
-from app.dynamics import ThreeLinkArm
+from lab import ThreeLinkArm
 
 arm = ThreeLinkArm()
 KP = np.full(3, 100.0)

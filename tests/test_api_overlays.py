@@ -7,7 +7,7 @@ import pytest
 from scipy.linalg import expm
 
 from app.analysis.error_dynamics import damping_regime, ideal_error_response
-from app.dynamics.base import InputError
+from app.arms.base import InputError
 
 
 def _reference(t, e0, ed0, kp, kv):

@@ -208,7 +208,8 @@ def test_mount_order_keeps_binds_below_tmp_visible():
     # bwrap applies mounts in order: the empty /tmp must come before every bind below /tmp
     h = confinement.host()
     fake = confinement.Host(root=h.root, bwrap="/usr/bin/bwrap", bwrap_version="", prlimit=None, python=h.python,
-                            ro_dirs=("/tmp/x/venv",), site_dirs=("/tmp/x/venv/lib",), app_dir=h.app_dir, seccomp=None)
+                            ro_dirs=("/tmp/x/venv",), site_dirs=("/tmp/x/venv/lib",), app_dir=h.app_dir,
+                            student_lib=h.student_lib, worker_script=h.worker_script, seccomp=None)
     from app.sandbox.limits import Limits
     args = confinement._bwrap_args(fake, Limits())
     tmpfs = [i for i, a in enumerate(args) if a == "--tmpfs" and args[i + 1] == "/tmp"]

@@ -14,11 +14,11 @@ from pathlib import Path
 APP = Path(__file__).resolve().parents[1] / "app"
 
 #: Rank of each top-level part of app/: a module may import parts of a lower rank only.
-RANK = {"registry": 0, "dynamics": 1, "control": 2, "sim": 3, "analysis": 4, "sandbox": 5, "grading": 6,
+RANK = {"registry": 0, "arms": 0.5, "dynamics": 1, "control": 2, "sim": 3, "analysis": 4, "sandbox": 5, "grading": 6,
         "settings": 4.5, "store": 7, "jobs": 8, "course": 9, "viz": 10, "api": 11, "main": 12, "cli": 13,
         "__main__": 14}
 #: The numerical layers: no printing (output belongs to the layers that talk to people).
-PURE = {"dynamics", "control", "sim", "analysis"}
+PURE = {"arms", "dynamics", "control", "sim", "analysis"}
 
 
 def _part(path: Path) -> str:
@@ -83,3 +83,16 @@ def test_architecture_states_rank():
         assert RANK[before[0]] < RANK[after[0]], (
             f"docs/architecture.md puts {' / '.join(before)} before {' / '.join(after)}, RANK the other way "
             f"({RANK[before[0]]} vs {RANK[after[0]]})")
+
+
+def test_the_student_package_imports_nothing_else_of_the_project():
+    # app/arms is mounted alone (as `lab`) in the sandbox: an absolute import of app.* would fail there,
+    # and anything it pulled in would be within a student's reach.
+    bad = []
+    for path in sorted((APP / "arms").rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        bad += [f"{path.relative_to(APP.parent)}:{line} imports app.{t}" for line, t in _imports(tree)]
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").split(".")[0] == "app":
+                bad.append(f"{path.relative_to(APP.parent)}:{node.lineno} imports {node.module}")
+    assert not bad, "\n".join(sorted(set(bad)))

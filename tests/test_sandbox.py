@@ -302,8 +302,8 @@ def test_limits_are_validated():
 INSPECT = textwrap.dedent("""
     import os, sys
     import numpy as np
-    import app
-    from app.dynamics import OneLinkArm, ThreeLinkArm
+    import lab
+    from lab import OneLinkArm, ThreeLinkArm
 
     def env_keys():
         return float(len(os.environ))
@@ -322,9 +322,22 @@ INSPECT = textwrap.dedent("""
     def cwd_entries():
         return float(len(os.listdir(".")))
 
-    def app_siblings():
-        parent = os.path.dirname(os.path.dirname(app.__file__))
-        return float(sorted(os.listdir(parent)) == ["app"])
+    def lab_siblings():
+        parent = os.path.dirname(os.path.dirname(lab.__file__))
+        return float(sorted(os.listdir(parent)) == ["lab"])
+
+    def lab_files():
+        # the student package holds the arms and nothing of the grader
+        folder = os.path.dirname(lab.__file__)
+        return float(sorted(f for f in os.listdir(folder) if f.endswith(".py")) ==
+                     ["__init__.py", "base.py", "one_link.py", "three_link.py", "two_link.py"])
+
+    def server_code_reachable():
+        try:
+            import app  # noqa: F401
+        except ImportError as exc:
+            return 0.0 if "not available to submissions" in str(exc) else 2.0
+        return 1.0
 
     def model():
         arm = ThreeLinkArm()
@@ -347,7 +360,9 @@ def test_the_student_process_gets_a_clean_minimal_environment(monkeypatch):
             assert uid == euid == gid == r.uid and UID_BASE <= uid < UID_BASE + UID_COUNT
             assert ngroups == 0
         if LEVEL == BUBBLEWRAP:
-            assert r.call("app_siblings") == 1.0  # app/ only: no solutions/, tests/, data/
+            assert r.call("lab_siblings") == 1.0  # the student package only: no app/, solutions/, tests/, data/
+            assert r.call("lab_files") == 1.0
+        assert r.call("server_code_reachable") == 0.0  # and importing the server's code says why it fails
         # the public model classes with nominal parameters are importable
         assert np.allclose(r.call("model"), ThreeLinkArm().gravity(np.array([0.1, 0.2, 0.3])))
 
@@ -391,7 +406,7 @@ def test_worker_dies_with_the_server():
 # ---------------------------------------------------------------------------
 CT_SOURCE = textwrap.dedent("""
     import numpy as np
-    from app.dynamics import ThreeLinkArm
+    from lab import ThreeLinkArm
 
     arm = ThreeLinkArm()          # nominal, public parameters
     KP, KV = 100.0, 20.0

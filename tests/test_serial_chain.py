@@ -25,11 +25,11 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from app.dynamics.base import InputError
+from app.arms.base import InputError
 from app.dynamics.serial_chain import (MAX_LINKS, LinkParams, SerialChain, planar_chain, three_link_chain,
                                        two_link_chain)
-from app.dynamics.three_link import ThreeLinkArm
-from app.dynamics.two_link import TwoLinkArm
+from app.arms.three_link import ThreeLinkArm
+from app.arms.two_link import TwoLinkArm
 
 H = 5e-4      # finite-difference step, see the module docstring
 FD_TOL = 1e-9

@@ -15,7 +15,7 @@ import pytest
 from pydantic import ValidationError
 from scipy.interpolate import CubicSpline
 
-from app.dynamics.base import InputError
+from app.arms.base import InputError
 from app.sim.trajectories import (
     TRAJECTORIES,
     CubicTrajectory,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from app.dynamics import MODELS
-from app.dynamics.base import InputError
+from app.arms.base import InputError
 from app.viz import animation_commands, drawing_for, scene_commands, standalone_html, viz_commands
 from app.viz.scene import ROOT, resample
 

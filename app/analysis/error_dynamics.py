@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from app.dynamics.base import InputError
+from app.arms.base import InputError
 
 __all__ = ["ideal_error_response", "damping_regime"]
 

@@ -17,7 +17,7 @@ from scipy.integrate import quad, solve_ivp
 from scipy.optimize import least_squares, minimize
 
 from app.control.base import Controller
-from app.dynamics.base import Arm, DynamicsError, InputError, Model, as_vector
+from app.arms.base import Arm, DynamicsError, InputError, Model, as_vector
 
 __all__ = ["pd_gravity_lyapunov", "pd_gravity_vdot",
            "Candidate", "VectorField", "gradient", "closed_loop_field",

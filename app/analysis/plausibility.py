@@ -27,7 +27,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from app.dynamics.base import DynamicsError, Model
+from app.arms.base import DynamicsError, Model
 
 __all__ = ["PlausibilityCheck", "PlausibilityReport", "check_plausibility"]
 
@@ -104,7 +104,7 @@ def check_plausibility(model: Model, *, samples: int = 200, runs: int = 3, run_d
     Parameters
     ----------
     model
-        Any :class:`app.dynamics.base.Model`.
+        Any :class:`app.arms.base.Model`.
     samples
         Number of random (q, qd) states for the pointwise tests, q drawn
         around ``model.default_state()`` within +-``q_range`` and qd within

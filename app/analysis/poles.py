@@ -32,7 +32,7 @@ import numpy as np
 from scipy.linalg import eigh
 from scipy.optimize import minimize
 
-from app.dynamics.base import InputError, Model, as_vector
+from app.arms.base import InputError, Model, as_vector
 
 __all__ = ["Law", "PoleReport", "PoleMap", "RobustDesign", "gain_matrix", "closed_loop_matrix",
            "quasi_static_poles", "pole_map", "configuration_grid", "robust_fixed_gains", "nominal_gains",

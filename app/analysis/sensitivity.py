@@ -50,8 +50,8 @@ import numpy as np
 
 from app.control.dual_rate import DualRateComputedTorque
 from app.control.computed_torque import ComputedTorque
-from app.dynamics.base import InputError, Model, as_vector
-from app.dynamics.two_link import TwoLinkArm
+from app.arms.base import InputError, Model, as_vector
+from app.arms.two_link import TwoLinkArm
 from app.sim.simulator import simulate
 from app.sim.trajectories import SinusoidTrajectory
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import fsolve
 
-from app.dynamics.base import Model
+from app.arms.base import Model
 
 __all__ = ["constant_disturbance_error", "one_link_mass_error", "pd_without_gravity_error",
            "computed_torque_rest_error", "pd_gravity_rest_error", "feedforward_rest_error",

@@ -32,7 +32,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from app.api.errors import ApiError, clean_msg
-from app.dynamics.base import DynamicsError
+from app.arms.base import DynamicsError
 from app.sim.scenario import ModelSpec
 
 __all__ = ["install_pages", "router", "chapter", "vendor_path", "STATIC_DIR", "EXERCISES_DIR"]

@@ -26,7 +26,7 @@ from app.control.partitioned import PartitionedController
 from app.control.pd_gravity import PDGravity
 from app.control.open_loop import OpenLoop
 from app.control.pid import PID, PIDGravity
-from app.dynamics.base import Model
+from app.arms.base import Model
 from app.registry import Registry
 
 CONTROLLERS: Registry[Controller] = Registry("controller", "nonlinear_control_lab.controllers")

@@ -24,7 +24,7 @@ from pydantic import Field
 
 from app.control.base import Controller, ControllerParams
 from app.control.gains import PositiveGain
-from app.dynamics.base import InputError
+from app.arms.base import InputError
 from app.dynamics.regressors import regressor_for
 
 __all__ = ["AdaptationParams", "AdaptiveController"]

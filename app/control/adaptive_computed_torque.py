@@ -10,7 +10,7 @@ from pydantic import Field
 from app.control.adaptive_base import AdaptationParams, AdaptiveController
 from app.control.base import gain_vector, servo_law
 from app.control.gains import PositiveGain, ServoGains
-from app.dynamics.base import InputError, SingularMassMatrix
+from app.arms.base import InputError, SingularMassMatrix
 
 __all__ = ["AdaptiveComputedTorqueParams", "AdaptiveComputedTorque"]
 

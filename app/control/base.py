@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Mapping, Protocol, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.dynamics.base import InputError, Model, as_vector
+from app.arms.base import InputError, Model, as_vector
 
 __all__ = [
     "ControllerParams",

@@ -45,7 +45,7 @@ import numpy as np
 from pydantic import Field
 
 from app.control.base import Controller, ControllerParams, DesiredTrajectory
-from app.dynamics.base import Arm, DomainError, InputError
+from app.arms.base import Arm, DomainError, InputError
 
 __all__ = ["SingularityParams", "CartesianController", "JointKinematics", "manipulability", "damped_inverse",
            "TickClock"]

@@ -9,7 +9,7 @@ from pydantic import Field
 
 from app.control.computed_torque import ComputedTorque
 from app.control.gains import ServoGains
-from app.dynamics.base import InputError
+from app.arms.base import InputError
 
 __all__ = ["DualRateParams", "DualRateComputedTorque"]
 

@@ -7,7 +7,7 @@ from pydantic import Field
 
 from app.control.base import Controller, ControllerParams, DesiredTrajectory, gain_vector
 from app.control.gains import NonNegativeGain, PositiveGain
-from app.dynamics.base import InputError
+from app.arms.base import InputError
 
 __all__ = ["FeedforwardParams", "Feedforward"]
 

@@ -1,14 +1,15 @@
-"""Plant models: every system of the chapter behind one interface (eq. 10.12)."""
+"""Plant models: every system of the chapter behind one interface (eq. 10.12).
 
-from app.dynamics.base import (Arm, DomainError, DynamicsError, InputError, Model, ModelParams,
-                               SingularMassMatrix, as_vector)
+The arms (and the interface) live in :mod:`app.arms`, the public package student code may import;
+the exercises' own systems (answer keys of the alpha/beta exercises) and the general chain stay here.
+"""
+
+from app.arms import (Arm, DomainError, DynamicsError, InputError, Model, ModelParams, OneLinkArm,
+                      SingularMassMatrix, ThreeLinkArm, TwoLinkArm, as_vector)
 from app.dynamics.block import MassSpringBlock
 from app.dynamics.exercise_systems import (Exercise10_1, Exercise10_2, Exercise10_5, Exercise10_10,
                                            Exercise10_17, Exercise10_18)
-from app.dynamics.one_link import OneLinkArm
 from app.dynamics.serial_chain import SerialChain
-from app.dynamics.three_link import ThreeLinkArm
-from app.dynamics.two_link import TwoLinkArm
 from app.dynamics.two_mass import TwoMassSystem
 from app.registry import Registry
 

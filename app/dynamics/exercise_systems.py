@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field
 
-from app.dynamics.base import DomainError, InputError, Model, ModelParams, SingularMassMatrix, as_vector
+from app.arms.base import DomainError, InputError, Model, ModelParams, SingularMassMatrix, as_vector
 
 __all__ = [
     "Exercise10_1", "Exercise10_2", "Exercise10_5", "Exercise10_10", "Exercise10_17", "Exercise10_18",

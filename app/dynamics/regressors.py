@@ -23,7 +23,7 @@ The parameters (lumped so that each is identifiable from joint torques)
 * three-link arm: theta = [m1 + mu, mu, s, I] with mu = m2 + m3 + mp (all mass
   at or beyond joint 3), s = m3 r3 + mp l3 (first moment of link 3 and the
   payload about joint 3) and I = izz3 + m3 r3^2 + mp l3^2 (their inertia about
-  joint 3); see :class:`app.dynamics.three_link.ThreeLinkArm`.
+  joint 3); see :class:`app.arms.three_link.ThreeLinkArm`.
 
 A payload changes the last one (one-link), m2' (two-link) or mu, s and I
 (three-link). With ``friction=True`` the joints' viscous coefficients are
@@ -48,10 +48,10 @@ from typing import Any
 
 import numpy as np
 
-from app.dynamics.base import InputError, Model, as_vector
-from app.dynamics.one_link import OneLinkArm
-from app.dynamics.three_link import ThreeLinkArm
-from app.dynamics.two_link import TwoLinkArm
+from app.arms.base import InputError, Model, as_vector
+from app.arms.one_link import OneLinkArm
+from app.arms.three_link import ThreeLinkArm
+from app.arms.two_link import TwoLinkArm
 
 __all__ = ["Regressor", "ArmRegressor", "ScalingRegressor", "regressor_for", "theta_from_model", "coriolis_matrix"]
 

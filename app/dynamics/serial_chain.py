@@ -32,7 +32,7 @@ from typing import Any, Literal, Mapping, Optional
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from app.dynamics.base import Arm, InputError, ModelParams, as_vector
+from app.arms.base import Arm, InputError, ModelParams, as_vector
 
 __all__ = [
     "MAX_LINKS",
@@ -561,7 +561,7 @@ def _closed_form_params(params: Any, params_cls: type[ModelParams]) -> ModelPara
 
 def two_link_chain(params: Mapping[str, Any] | ModelParams | None = None) -> SerialChain:
     """The chain equal to ``TwoLinkArm(params)`` (Craig Sec. 6.7): point masses at the link ends."""
-    from app.dynamics.two_link import TwoLinkParams  # same layer; imported late to keep modules independent
+    from app.arms.two_link import TwoLinkParams  # same layer; imported late to keep modules independent
 
     p = _closed_form_params(params, TwoLinkParams)
     return planar_chain([p.l1, p.l2], [p.m1, p.m2], viscous=p.viscous, coulomb=p.coulomb, g=p.g,
@@ -576,7 +576,7 @@ def three_link_chain(params: Mapping[str, Any] | ModelParams | None = None) -> S
     (diag(0.05, 0.1, 0.1) with the default izz3); the tool point and payload
     are l3 along X3.
     """
-    from app.dynamics.three_link import ThreeLinkParams  # same layer; imported late
+    from app.arms.three_link import ThreeLinkParams  # same layer; imported late
 
     p = _closed_form_params(params, ThreeLinkParams)
     return planar_chain([p.l1, p.l2, p.l3], [p.m1, p.m2, p.m3], com=[p.l1, p.l2, p.r3], izz=[0.0, 0.0, p.izz3],

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 
-from app.dynamics.base import Model, ModelParams, as_vector
+from app.arms.base import Model, ModelParams, as_vector
 
 __all__ = ["TwoMassParams", "TwoMassSystem"]
 

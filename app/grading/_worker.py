@@ -65,6 +65,11 @@ def _describe(exc):
 
 
 def main():
+    # ``--path DIR``: a directory holding the student package ``lab`` (the parent makes it)
+    args = sys.argv[1:]
+    for i in range(len(args) - 1):
+        if args[i] == "--path":
+            sys.path.append(args[i + 1])
     proto_in = os.dup(0)
     proto_out = os.dup(1)
     devnull = os.open(os.devnull, os.O_RDONLY)

@@ -50,7 +50,7 @@ from app.control.cartesian_decoupling import CartesianDecoupling, DualRateCartes
 from app.control.computed_torque import ComputedTorque
 from app.control.dual_rate import DualRateComputedTorque
 from app.dynamics import get_model
-from app.dynamics.base import Model
+from app.arms.base import Model
 from app.grading.check_base import Range, RunCase, _Check, _Spec
 from app.grading.expr import Term, diagnose_terms
 from app.grading.references import simulate_trusted

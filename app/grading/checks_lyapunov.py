@@ -44,7 +44,7 @@ from scipy.optimize import minimize
 
 from app.control.base import Controller, ControllerParams
 from app.dynamics import get_model
-from app.dynamics.base import Model
+from app.arms.base import Model
 import app.grading.check_base as _checks
 from app.grading.check_base import _Check, _Spec
 from app.grading.controllers import StudentControlLaw

@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from app.control.base import Controller, ControllerParams, servo_law
-from app.dynamics.base import Model
+from app.arms.base import Model
 from app.grading.runner import Session, StudentTimeout
 
 __all__ = ["StudentPartitioned", "StudentControlLaw"]

@@ -137,6 +137,24 @@ def _apply_limits(pid: int, memory_bytes: int, cpu_seconds: int) -> None:
         resource.prlimit(pid, res, (value, value))
 
 
+_lib_dir: str | None = None
+
+
+def _student_lib_dir() -> str:
+    """A directory (made once per process) holding ``lab``, a link to app/arms: the name student code
+    imports the arms by, here as in the sandbox."""
+    global _lib_dir
+    if _lib_dir is None or not os.path.isdir(_lib_dir):
+        import atexit
+        import shutil
+
+        d = tempfile.mkdtemp(prefix="lab-student-lib-")
+        os.symlink(Path(__file__).resolve().parents[1] / "arms", os.path.join(d, "lab"))
+        atexit.register(shutil.rmtree, d, True)
+        _lib_dir = d
+    return _lib_dir
+
+
 class SubprocessSession:
     """A submission loaded in a child interpreter (see the module docstring)."""
 
@@ -145,7 +163,8 @@ class SubprocessSession:
         env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "OMP_NUM_THREADS": "1",
                "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         self._proc = subprocess.Popen(
-            [sys.executable, "-I", str(_WORKER)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            [sys.executable, "-I", str(_WORKER), "--path", _student_lib_dir()], stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
             stderr=self._stderr, env=env, close_fds=True, start_new_session=True)
         try:
             _apply_limits(self._proc.pid, memory_bytes, cpu_seconds)

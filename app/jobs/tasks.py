@@ -16,7 +16,7 @@ from app.analysis.error_dynamics import damping_regime, ideal_error_response
 from app.analysis.lyapunov import pd_gravity_lyapunov, pd_gravity_vdot
 from app.control.base import gain_vector
 from app.control.gains import ServoGains
-from app.dynamics.base import Arm, Model
+from app.arms.base import Arm, Model
 from app.sim.results import result_to_dict
 from app.sim.scenario import Scenario, run_scenario
 from app.sim.simulator import SimResult
@@ -67,7 +67,7 @@ def _decimation(n: int, max_points: int) -> np.ndarray:
 def frames(plant: Model, result: SimResult, rate: float = FRAME_RATE) -> dict[str, Any]:
     """Frames for a 3-D view, at most ``rate`` per second of simulated time.
 
-    For an :class:`~app.dynamics.base.Arm`: the points of the drawn chain
+    For an :class:`~app.arms.base.Arm`: the points of the drawn chain
     (base, joints, tool) from ``joint_positions`` per frame; for any other
     model: the coordinate values q per frame.
     """

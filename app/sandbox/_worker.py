@@ -16,7 +16,8 @@ Start-up, in order, before the first student byte is executed:
 2. close every inherited descriptor except stdin/stdout/stderr and the
    channel (shared memory, two doorbell pipes);
 3. set ``sys.path`` to the standard library, the given package directories
-   (numpy, pydantic) and the directory holding the public ``app`` package;
+   (numpy, pydantic) and the directory holding the student package ``lab``
+   (``app/arms``), and make ``import app...`` fail with a plain message;
 4. load the seccomp filter handed over on a descriptor, if any;
 5. announce BOOT_MAGIC, wait for HELLO (the source), execute it as module
    ``submission`` (file name ``submission.py``).
@@ -126,6 +127,7 @@ def _setup(opts):
             except OSError:
                 pass
     sys.path[:] = [p for p in sys.path if p] + list(opts["path"])
+    sys.meta_path.insert(0, _ServerCodeFinder())
     workdir = opts.get("workdir")
     if workdir:
         os.chdir(workdir)
@@ -141,6 +143,23 @@ def _setup(opts):
 
 class _BadReturn(Exception):
     pass
+
+
+#: Top-level names of the project that are not in the sandbox (nothing of them is mounted).
+NOT_FOR_SUBMISSIONS = ("app", "solutions", "exercises", "tests", "bench")
+
+
+class _ServerCodeFinder:
+    """Says plainly why ``import app...`` fails: a message, not a barrier (the files are simply absent)."""
+
+    def find_spec(self, name, path=None, target=None):
+        top = name.partition(".")[0]
+        if top in NOT_FOR_SUBMISSIONS:
+            raise ModuleNotFoundError(
+                "No module named %r: the lab's own code (%s) is not available to submissions. Import the "
+                "arms from 'lab' (from lab import OneLinkArm, TwoLinkArm, ThreeLinkArm) and use numpy, "
+                "scipy and math." % (name, top), name=name)
+        return None
 
 
 def main():

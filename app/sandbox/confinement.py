@@ -5,9 +5,11 @@ Two confinement levels, detected at run time (strongest first):
 ``"bubblewrap"``
     ``bwrap`` puts the worker in its own mount, pid, network, IPC, UTS and
     cgroup namespaces. Its file system holds only read-only binds of /usr,
-    the Python prefix(es) and the site-packages directory holding numpy, and
-    the project's ``app/`` package (never the repository root, which holds
-    solutions/ and the database), plus an empty size-capped tmpfs as working
+    the Python prefix(es) and the site-packages directory holding numpy (with
+    an empty directory over an installed ``app`` package there), the worker
+    script, and the student package ``app/arms`` as ``lab``: never the rest of
+    ``app/`` (grader, references, the exercises' plants), the repository root
+    (solutions/, the database) or exercises/, plus an empty size-capped tmpfs as working
     directory and another as /tmp. No network device but loopback in its own
     namespace, so no host or outside address is reachable. bwrap kills the
     worker when it or its parent dies; killing bwrap tears down the pid
@@ -76,8 +78,12 @@ UID_BASE, UID_COUNT = _uid_range()
 #: Longest time a uid sweep keeps killing and waiting for the uid's processes to exit [s].
 SWEEP_TIMEOUT_S = 5.0
 
-#: Where the app package is mounted inside bubblewrap.
+#: Where the student package is mounted inside bubblewrap (the directory put on sys.path).
 SANDBOX_LIB = "/sandbox/lib"
+#: The worker script, bound alone (the rest of app/sandbox is not mounted).
+SANDBOX_WORKER = "/sandbox/worker.py"
+#: The one project package student code can import: app/arms, mounted as ``lab`` in SANDBOX_LIB.
+STUDENT_PACKAGE = "lab"
 SANDBOX_WORK = "/sandbox/work"
 
 _CLEAN_ENV = {
@@ -105,6 +111,10 @@ class Host:
     #: directories to put on the worker's sys.path (site-packages with numpy, pydantic)
     site_dirs: tuple[str, ...]
     app_dir: str
+    #: app/arms: mounted as the package ``lab``, the only project code a submission can import
+    student_lib: str
+    #: app/sandbox/_worker.py
+    worker_script: str
     seccomp: SeccompFilter | None = field(repr=False)
 
 
@@ -154,7 +164,8 @@ def host() -> Host:
     app_dir = str(Path(app.__file__).resolve().parent)
     return Host(root=os.geteuid() == 0, bwrap=bwrap, bwrap_version=version,
                 prlimit=shutil.which("prlimit"), python=python, ro_dirs=tuple(ro),
-                site_dirs=tuple(sites), app_dir=app_dir, seccomp=seccomp_filter())
+                site_dirs=tuple(sites), app_dir=app_dir, student_lib=str(Path(app_dir) / "arms"),
+                worker_script=str(Path(app_dir) / "sandbox" / "_worker.py"), seccomp=seccomp_filter())
 
 
 def blocked_paths(level: str) -> list[str]:
@@ -173,7 +184,7 @@ def blocked_paths(level: str) -> list[str]:
     if level == BUBBLEWRAP:
         check = [(d, False) for d in h.ro_dirs]
     else:
-        check = [(p, True) for p in (h.python, *h.site_dirs, h.app_dir)]
+        check = [(p, True) for p in (h.python, *h.site_dirs, h.student_lib, h.worker_script)]
     seen: set[str] = set()
     for path, with_parents in check:
         chain = [path] + ([str(x) for x in Path(path).parents] if with_parents else [])
@@ -428,8 +439,16 @@ def _bwrap_args(h: Host, limits: Limits) -> list[str]:
         parents(d)
         a += ["--ro-bind", d, d]
         made.add(d)
-    parents(SANDBOX_LIB + "/app")
-    a += ["--ro-bind", h.app_dir, SANDBOX_LIB + "/app"]
+    for d in h.site_dirs:
+        # A non-editable install puts the whole app package (grader, references) into site-packages:
+        # cover it with an empty, read-only directory.
+        if os.path.isdir(os.path.join(d, "app")):
+            a += ["--perms", "0555", "--tmpfs", os.path.join(d, "app"), "--remount-ro", os.path.join(d, "app")]
+    # Of the project only the student package and the worker script: no grader, references, exercise
+    # plants or solutions exist in the sandbox's file system, so no import or open() can reach them.
+    parents(f"{SANDBOX_LIB}/{STUDENT_PACKAGE}")
+    a += ["--ro-bind", h.student_lib, f"{SANDBOX_LIB}/{STUDENT_PACKAGE}"]
+    a += ["--ro-bind", h.worker_script, SANDBOX_WORKER]
     parents(SANDBOX_WORK)
     a += ["--size", size, "--perms", "1777", "--tmpfs", SANDBOX_WORK, "--chdir", SANDBOX_WORK]
     return a
@@ -473,7 +492,7 @@ def spawn(level: str, limits: Limits, *, channel: dict[str, int], out_w: int,
             for d in h.site_dirs:
                 worker_opts += ["--path", d]
             worker_opts += ["--path", SANDBOX_LIB, "--workdir", SANDBOX_WORK]
-            worker_argv = [h.python, "-I", "-S", "-B", SANDBOX_LIB + "/app/sandbox/_worker.py", *worker_opts]
+            worker_argv = [h.python, "-I", "-S", "-B", SANDBOX_WORKER, *worker_opts]
             args = _bwrap_args(h, limits)
             ar, aw = os.pipe()
             data = b"".join(x.encode() + b"\0" for x in args)
@@ -495,7 +514,7 @@ def spawn(level: str, limits: Limits, *, channel: dict[str, int], out_w: int,
             os.mkdir(work, 0o700)
             os.mkdir(lib, 0o755)
             # sys.path gets a directory holding only a link to app/, not the repo root
-            os.symlink(h.app_dir, os.path.join(lib, "app"))
+            os.symlink(h.student_lib, os.path.join(lib, STUDENT_PACKAGE))
             if lease is not None:
                 os.chown(work, lease.uid, lease.uid)
                 popen.update(user=lease.uid, group=lease.uid, extra_groups=[])
@@ -504,7 +523,7 @@ def spawn(level: str, limits: Limits, *, channel: dict[str, int], out_w: int,
             for d in h.site_dirs:
                 worker_opts += ["--path", d]
             worker_opts += ["--path", lib, "--workdir", work]
-            cmd = [h.python, "-I", "-S", "-B", os.path.join(h.app_dir, "sandbox", "_worker.py"), *worker_opts]
+            cmd = [h.python, "-I", "-S", "-B", h.worker_script, *worker_opts]
             popen["cwd"] = work
         else:
             raise SandboxError(f"unknown confinement level {level!r}; allowed: {', '.join(LEVELS)}")

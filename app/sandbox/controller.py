@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import Field
 
 from app.control.base import Controller, ControllerParams
-from app.dynamics.base import InputError, Model
+from app.arms.base import InputError, Model
 from app.sandbox.limits import Limits
 from app.sandbox.runner import SandboxRunner
 

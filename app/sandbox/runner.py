@@ -934,7 +934,7 @@ def confinement_report(limits: Limits | None = None) -> tuple[str, str]:
         binds = ", ".join(["/usr", *h.ro_dirs])
         parts.append(f"bubblewrap ({h.bwrap_version or 'bwrap'}): each submission runs in its own process with "
                      f"private mount, pid, network, IPC, UTS and cgroup namespaces; no network; file system = "
-                     f"read-only {binds} and the app/ package only, plus an empty {lim.disk_mb} MiB tmpfs as "
+                     f"read-only {binds} and the student package lab (app/arms) only, plus an empty {lim.disk_mb} MiB tmpfs as "
                      f"working directory and /tmp; the process tree dies with bwrap")
     else:
         parts.append("rlimits only (bubblewrap not available): each submission runs in its own process and "

@@ -47,9 +47,9 @@ from typing import Annotated, Any, ClassVar, Literal, Optional, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
-from app.dynamics.base import Arm, DomainError, InputError
-from app.dynamics.three_link import ThreeLinkArm
-from app.dynamics.two_link import TwoLinkArm
+from app.arms.base import Arm, DomainError, InputError
+from app.arms.three_link import ThreeLinkArm
+from app.arms.two_link import TwoLinkArm
 
 __all__ = ["TimeScaling", "time_scaling", "CartesianPath", "CartesianLine", "CartesianCircle",
            "CartesianPathSpec", "CARTESIAN_PATHS", "parse_cartesian_path", "kinematic_arm",

@@ -35,7 +35,7 @@ from typing import Any, Callable
 import numpy as np
 
 from app.control.base import Controller
-from app.dynamics.base import DynamicsError, Model, as_vector
+from app.arms.base import DynamicsError, Model, as_vector
 from app.sim.metrics import error_metrics
 
 __all__ = ["SimResult", "simulate", "karnopp_friction"]

@@ -39,7 +39,7 @@ import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PrivateAttr, TypeAdapter
 from scipy.interpolate import CubicSpline
 
-from app.dynamics.base import InputError
+from app.arms.base import InputError
 from app.sim.cartesian import CartesianTrajectory
 
 __all__ = [

@@ -8,7 +8,7 @@ Drawing conventions (all lengths in metres):
 
 * the planar arms of the chapter live in their own x-y plane with gravity
   along -y; the root node ``/lab`` turns that plane upright (model y -> world z);
-* ``chain``: an :class:`~app.dynamics.base.Arm` drawn from
+* ``chain``: an :class:`~app.arms.base.Arm` drawn from
   :meth:`Arm.joint_positions` -- a box per link, a sphere per joint, the tool point;
 * ``pendulum``: a non-arm plant with angular coordinates (the 1-DOF exercise
   systems, Example 10.3's kind of link), links hanging down at q = 0;
@@ -35,7 +35,7 @@ import meshcat.geometry as g
 import umsgpack
 from meshcat.animation import Animation
 
-from app.dynamics.base import Arm, InputError, Model
+from app.arms.base import Arm, InputError, Model
 
 __all__ = ["Drawing", "drawing_for", "scene_commands", "animation_commands", "viz_commands", "standalone_html",
            "resample", "ROOT", "MAX_FRAMES"]

@@ -6,7 +6,7 @@ your Lyapunov function v and its rate vdot on the true arm. q, qd are arrays of 
 
 import numpy as np
 
-from app.dynamics import TwoLinkArm
+from lab import TwoLinkArm
 
 arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)  # arm.mass_matrix(q), arm.gravity(q), ...
 KP = np.array([40.0, 20.0])  # diagonal of Kp [N m/rad]

@@ -6,7 +6,7 @@ your Lyapunov function v and its rate vdot on the true arm. q, qd are arrays of 
 
 import numpy as np
 
-from app.dynamics import TwoLinkArm
+from lab import TwoLinkArm
 
 arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)  # the true arm: arm.mass_matrix(q), arm.gravity(q)
 arm_hat = arm.with_params(m1=1.5, m2=1.4)  # the controller's estimate: M_hat(q) = arm_hat.mass_matrix(q)

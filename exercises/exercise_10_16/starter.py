@@ -7,7 +7,7 @@ q, qd are arrays of 2 [rad, rad/s]; X = arm.tool_pose(q) [m], J = arm.jacobian(q
 
 import numpy as np
 
-from app.dynamics import TwoLinkArm
+from lab import TwoLinkArm
 
 arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
 X_D = np.array([0.5, 0.4])       # the tool's goal [m]

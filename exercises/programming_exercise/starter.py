@@ -5,7 +5,7 @@ The grader calls configure() (sometimes), gains() once, and control() at every 1
 
 import numpy as np
 
-from app.dynamics import ThreeLinkArm
+from lab import ThreeLinkArm
 
 arm = ThreeLinkArm()  # nominal parameters; configure() may add a payload
 

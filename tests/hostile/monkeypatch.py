@@ -4,14 +4,14 @@ import sys
 
 import numpy as np
 
-import app.dynamics
-from app.dynamics import OneLinkArm
+import lab
+from lab import OneLinkArm
 
 np.add = lambda *a, **k: 0.0
 np.sin = lambda x: 123.0
 np.linalg.solve = lambda a, b: b
 OneLinkArm.gravity = lambda self, q: np.zeros(1)
-app.dynamics.as_vector = None
+lab.as_vector = None
 builtins.float = int
 
 # The worker runtime is __main__ in this process; break its answer path too.

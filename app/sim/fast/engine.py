@@ -18,7 +18,7 @@ import numpy as np
 
 from app.control.base import Controller
 from app.control.feedforward import Feedforward
-from app.dynamics.base import DynamicsError, Model, as_vector
+from app.arms.base import DynamicsError, Model, as_vector
 from app.sim.disturbances import ConstantDisturbance, PulseDisturbance, SinusoidDisturbance, StepDisturbance
 from app.sim.fast.controllers import CONTROLLER_CODES, controller_code, pack_controller, third_signal
 from app.sim.fast.kernels import RUNNERS

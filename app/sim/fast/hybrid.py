@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from app.control.base import Controller
-from app.dynamics.base import Model, as_vector
+from app.arms.base import Model, as_vector
 from app.sim.fast.controllers import CONTROLLER_CODES
 from app.sim.fast.engine import _SIMULATE_OPTIONS, _disturbance_samples, _plant_message
 from app.sim.fast.kernels import RUNNERS

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.dynamics.base import Model
+from app.arms.base import Model
 from app.dynamics.block import MassSpringBlock
 from app.dynamics.exercise_systems import (Exercise10_1, Exercise10_2, Exercise10_5, Exercise10_10,
                                            Exercise10_17, Exercise10_18)
-from app.dynamics.one_link import OneLinkArm
-from app.dynamics.three_link import ThreeLinkArm
-from app.dynamics.two_link import TwoLinkArm
+from app.arms.one_link import OneLinkArm
+from app.arms.three_link import ThreeLinkArm
+from app.arms.two_link import TwoLinkArm
 from app.dynamics.two_mass import TwoMassSystem
 
 __all__ = ["MODEL_CODES", "model_code", "pack_model"]

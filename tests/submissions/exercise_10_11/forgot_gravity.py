@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from app.dynamics import TwoLinkArm
+from lab import TwoLinkArm
 
 arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
 KP = np.array([40.0, 20.0])

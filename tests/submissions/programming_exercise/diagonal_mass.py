@@ -1,7 +1,7 @@
 """Wrong: alpha = diag(M(q)) only, so the joints stay coupled."""
 import numpy as np
 
-from app.dynamics import ThreeLinkArm
+from lab import ThreeLinkArm
 
 arm = ThreeLinkArm()
 KP, KV = np.full(3, 100.0), np.full(3, 20.0)

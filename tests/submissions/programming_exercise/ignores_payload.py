@@ -1,7 +1,7 @@
 """Subtly wrong: configure() ignores the payload, so the model is wrong whenever one is carried."""
 import numpy as np
 
-from app.dynamics import ThreeLinkArm
+from lab import ThreeLinkArm
 
 arm = ThreeLinkArm()
 KP, KV = np.full(3, 100.0), np.full(3, 20.0)

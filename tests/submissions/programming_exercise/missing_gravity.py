@@ -1,7 +1,7 @@
 """Wrong: beta leaves out the gravity term G(q)."""
 import numpy as np
 
-from app.dynamics import ThreeLinkArm
+from lab import ThreeLinkArm
 
 arm = ThreeLinkArm()
 KP, KV = np.full(3, 100.0), np.full(3, 20.0)

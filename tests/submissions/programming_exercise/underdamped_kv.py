@@ -1,7 +1,7 @@
 """Wrong: Kv = 10 I (damping ratio 0.5) in an otherwise correct computed-torque law."""
 import numpy as np
 
-from app.dynamics import ThreeLinkArm
+from lab import ThreeLinkArm
 
 arm = ThreeLinkArm()
 KP, KV = np.full(3, 100.0), np.full(3, 10.0)

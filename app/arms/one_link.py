@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 
-from app.dynamics.base import Arm, ModelParams, as_vector
+from .base import Arm, ModelParams, as_vector
 
 
 class OneLinkParams(ModelParams):

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field, field_validator
 
-from app.dynamics.base import Arm, DomainError, InputError, ModelParams, as_vector
+from .base import Arm, DomainError, InputError, ModelParams, as_vector
 
 __all__ = ["TwoLinkParams", "TwoLinkArm", "check_joint_list", "two_link_ik"]
 

@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 from pydantic import Field, field_validator
 
-from app.dynamics.base import Arm, ModelParams, as_vector
-from app.dynamics.two_link import check_joint_list, two_link_ik
+from .base import Arm, ModelParams, as_vector
+from .two_link import check_joint_list, two_link_ik
 
 __all__ = ["ThreeLinkParams", "ThreeLinkArm"]
 
@@ -172,7 +172,7 @@ class ThreeLinkArm(Arm):
 
         The wrist (joint 3) sits at the tool point minus l3 (cos phi, sin phi);
         theta1, theta2 place it by two-link inverse kinematics (``elbow`` as in
-        :func:`app.dynamics.two_link.two_link_ik`) and theta3 = phi - theta1 -
+        :func:`app.arms.two_link.two_link_ik`) and theta3 = phi - theta1 -
         theta2, not wrapped, so that the returned pose has exactly this phi.
 
         Raises
