@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 from typing import Any, Iterable
 
+from app.spreadsheet import write_csv
 from app.store import ItemRecord
 
 __all__ = ["run_record", "flatten_metrics", "results_csv", "CSV_FIXED_COLUMNS"]
@@ -58,12 +57,7 @@ def results_csv(items: Iterable[ItemRecord]) -> str:
         metric_cols.update(dict.fromkeys(metrics))
         rows.append((it, params, metrics))
     header = CSV_FIXED_COLUMNS + list(param_cols) + [m for m in metric_cols if m not in param_cols]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for it, params, metrics in rows:
-        fixed = [it.idx, it.status, it.message, it.t_stop]
-        w.writerow([_cell(v) for v in fixed]
-                   + [_cell(params.get(c)) for c in param_cols]
-                   + [_cell(metrics.get(c)) for c in header[len(CSV_FIXED_COLUMNS) + len(param_cols):]])
-    return buf.getvalue()
+    metric_names = header[len(CSV_FIXED_COLUMNS) + len(param_cols):]
+    return write_csv(header, ([_cell(v) for v in (it.idx, it.status, it.message, it.t_stop)]
+                              + [_cell(params.get(c)) for c in param_cols]
+                              + [_cell(metrics.get(c)) for c in metric_names] for it, params, metrics in rows))

@@ -197,7 +197,14 @@ def parse_roster(text: str) -> list[RosterEntry]:
         dialect = csv.Sniffer().sniff(text.split("\n", 1)[0], delimiters=",;\t")
     except csv.Error:
         dialect = csv.excel
-    reader = csv.reader(io.StringIO(text), dialect)
+    raw = csv.reader(io.StringIO(text, newline=""), dialect)
+    rows: list[list[str]] = []
+    try:
+        for row in raw:
+            rows.append(row)
+    except csv.Error as exc:  # e.g. a stray carriage return outside quotes
+        raise RosterError([(raw.line_num, "", f"not a readable CSV file: {exc}")]) from None
+    reader = iter(rows)
     header = next(reader)
     cols = [_ALIASES.get(h.strip().lower().replace(" ", "_"), "") for h in header]
     if "student_id" not in cols:

@@ -26,9 +26,7 @@ score (``max_days`` null: no cap), never more than its raw score.
 from __future__ import annotations
 
 import asyncio
-import csv
 import hmac
-import io
 import logging
 import math
 import re
@@ -51,6 +49,7 @@ from app.grading import (Exercise, ExerciseNotFound, GradingUnavailable, Report,
                          list_exercises, load_exercise)
 from app.grading.export import GRADEBOOK_FIELDS, to_gradescope, to_prairielearn, write_gradebook
 from app.settings import Settings
+from app.spreadsheet import write_csv
 from app.store.course_models import (ApiTokenRow, AssignmentRow, CourseJobRow, SessionRow, StudentRow,
                                      SubmissionRow)
 
@@ -750,11 +749,8 @@ class CourseService:
             return write_gradebook({**{k: r[k] for k in GRADEBOOK_FIELDS[:4]},
                                     **{f: r[f"{assignment_id}:{f}"] for f in GRADEBOOK_FIELDS[4:]}}
                                    for r in book["rows"])
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=book["columns"], lineterminator="\n")
-        w.writeheader()
-        w.writerows(book["rows"])
-        return buf.getvalue()
+        cols = book["columns"]
+        return write_csv(cols, ([r.get(c, "") for c in cols] for r in book["rows"]))
 
     # -- batches, regrades, similarity (functions of app.course.batch / similarity) -------
     def _need_executor(self) -> Any:

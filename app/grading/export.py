@@ -11,11 +11,10 @@ so it receives the student view (:meth:`Report.for_student`).
 
 from __future__ import annotations
 
-import csv
-import io
 from typing import Any, Iterable, Mapping
 
 from app.grading.report import Report
+from app.spreadsheet import write_csv
 
 __all__ = ["to_gradescope", "to_prairielearn", "GRADEBOOK_FIELDS", "gradebook_row", "write_gradebook"]
 
@@ -68,10 +67,5 @@ def gradebook_row(report: Report, student: Mapping[str, str], late_penalty: floa
 
 
 def write_gradebook(rows: Iterable[Mapping[str, Any]]) -> str:
-    """The rows as CSV text with the :data:`GRADEBOOK_FIELDS` header."""
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=GRADEBOOK_FIELDS, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(r)
-    return buf.getvalue()
+    """The rows as CSV text with the :data:`GRADEBOOK_FIELDS` header (formula-like text neutralised)."""
+    return write_csv(GRADEBOOK_FIELDS, ([r.get(f, "") for f in GRADEBOOK_FIELDS] for r in rows))

@@ -99,13 +99,21 @@ async function importRoster(ev) {
   }
 }
 
+/** A CSV cell a spreadsheet will not evaluate: text starting with = + - @ tab or CR gets a leading
+ * apostrophe (OWASP's rule, as app/spreadsheet.py does for the server's CSVs); numbers stay numbers. */
+export function csvSafe(v) {
+  const s = String(v);
+  const number = /^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$/.test(s);
+  return /^[=+\-@\t\r]/.test(s) && !number ? `'${s}` : s;
+}
+
 function showCodes(list) {
   const link = (s) => s.signin_url || s.signin_link || s.link || `${location.origin}/signin?student=${encodeURIComponent(s.student_id)}&code=${encodeURIComponent(s.access_code || s.code)}`;
   const abs = (u) => (u.startsWith("/") ? location.origin + u : u);
   const rows = list.map((s) => el("tr", {}, el("td", {}, s.student_id), el("td", {}, s.name || [s.first_name, s.last_name].filter(Boolean).join(" ")),
     el("td", { class: "codes" }, s.access_code || s.code), el("td", {}, el("a", { href: abs(link(s)) }, "sign-in link"))));
   const csv = ["student_id,name,access_code,signin_link", ...list.map((s) => [s.student_id, s.name || "", s.access_code || s.code, abs(link(s))]
-    .map((v) => `"${String(v).replace(/"/g, '""')}"`).join(","))].join("\n") + "\n";
+    .map((v) => `"${csvSafe(v).replace(/"/g, '""')}"`).join(","))].join("\n") + "\n";
   $("codes").replaceChildren(el("div", { class: "errorbox", style: "color:inherit;background:#fffbe8;border-color:#eedc9a" },
     el("p", { style: "margin:.1rem 0 .4rem" }, el("strong", {}, "Access codes are shown only now. "), "Download them before leaving this page."),
     el("button", { type: "button", id: "codes-csv", onclick: () => download("access-codes.csv", csv, "text/csv") }, "Download the codes (CSV)"),
