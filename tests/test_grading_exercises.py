@@ -53,15 +53,15 @@ WRONG = {
     "exercise_10_6": {
         "wrong_sign.py": (["steady-state error matches the simulated arm"], "the sign is wrong"),
         "inertia_not_weight.py": (["steady-state error matches the simulated arm", "position of the largest error"],
-                                  "but the simulated arm rests with e = -0.0867702"),
+                                  "about 100% too large in size"),
         "true_mass_in_denominator.py": (["steady-state error matches the simulated arm"],
-                                        "but the simulated arm rests with e = 0.0235699"),
+                                        "about 20% too small in size"),
     },
     "exercise_10_15": {
         "wrong_sign.py": (["steady-state error matches the simulated arm"], "the sign is wrong"),
         "inertia_instead_of_weight.py": (["steady-state error matches the simulated arm",
-                                          "steady-state error at other arms and gains"], "rests with e = -0.129969"),
-        "sine_not_cosine.py": (["steady-state error matches the simulated arm"], "rests with e = 0.0474456"),
+                                          "steady-state error at other arms and gains"], "about 50% too small in size"),
+        "sine_not_cosine.py": (["steady-state error matches the simulated arm"], "it has the wrong sign"),
     },
     "exercise_10_18": {
         "ideal_error_equation.py": (["closed-loop acceleration matches the true closed loop"],

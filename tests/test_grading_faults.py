@@ -53,3 +53,38 @@ def test_max_deviation_check_fails_closed_when_the_reference_run_fails(ex107, so
     error = c.details["error"]
     assert "trusted reference run failed" in error and "max_deviation could not be evaluated" in error
     assert ("reference blew up" if breakage == "diverged" else "10 ticks instead of") in error
+
+
+def test_a_file_that_fails_to_load_is_told_so_once_in_one_sentence():
+    # no stacked prefixes ("Your file could not be used: your file could not be loaded: your file failed ...")
+    from app.grading import grade
+    from app.grading.export import to_gradescope, to_prairielearn
+
+    report = grade("exercise_10_10", "import math\nx = undefined_name + 1\n")
+    assert report.score == 0.0
+    assert report.load_error.startswith("your file failed while loading (line 2): NameError"), report.load_error
+    texts = [report.to_text(), to_gradescope(report)["output"], to_prairielearn(report)["message"]]
+    for text in texts:
+        for line in text.lower().splitlines():
+            assert line.count("your file") <= 1 and "could not be" not in line, text
+    assert to_prairielearn(report)["message"].startswith("Your file failed while loading (line 2)")
+
+
+def test_steady_state_feedback_says_how_far_off_without_the_expected_number():
+    # the visible message used to print the simulated value itself ("the arm rests with e = 0.0474456"),
+    # which a student could copy into a lookup table
+    from app.grading import grade, load_exercise
+    from app.grading.checks import _how_far_off
+
+    assert _how_far_off(2.0, 1.0) == "about 100% too large in size"
+    assert _how_far_off(0.5, 1.0) == "about 50% too small in size"
+    assert _how_far_off(-0.5, 1.0) == "it has the wrong sign"
+    assert _how_far_off(0.0, 1.0) == "it should not be zero here"
+    ex = load_exercise("exercise_10_15")
+    src = (ROOT / "tests" / "submissions" / "exercise_10_15" / "sine_not_cosine.py").read_text()
+    report = grade(ex, src, only=["steady-state error matches the simulated arm"])
+    msg = report.checks[0].message
+    assert "rests with e =" not in msg and "0.0474456" not in msg and "too small in size" in msg, msg
+    zero = "def steady_state_error(theta, m, l, g, kp):\n    return 0.0\n"
+    msg = grade(ex, zero, only=["steady-state error matches the simulated arm"]).checks[0].message
+    assert "-0 times" not in msg and "0 times" not in msg and "should not be zero" in msg, msg

@@ -354,6 +354,18 @@ def _run_critically_damped(check: CriticallyDampedCheck, ctx: Context) -> CheckR
                        details={"max_deviation": dev_all, "tol_abs": check.tol_abs, "tol_rel": check.tol_rel})
 
 
+def _how_far_off(value: float, expected: float) -> str:
+    """Direction and size of a wrong number, without giving the right one."""
+    if abs(expected) < 1e-12:
+        return "it should be zero here"
+    if value == 0.0:
+        return "it should not be zero here"
+    if (value > 0) != (expected > 0):
+        return "it has the wrong sign"
+    rel = abs(value - expected) / abs(expected)
+    return f"about {rel:.0%} too {'large' if abs(value) > abs(expected) else 'small'} in size"
+
+
 def _run_tracking(check: TrackingCheck, ctx: Context) -> CheckResult:
     n = ctx.exercise.n
     gains = _student_gains(ctx, check.gains_args, n) if check.mode == "partitioned" else None
@@ -444,12 +456,17 @@ def _run_expression(check: ExpressionCheck, ctx: Context) -> CheckResult:
             ratios.append(value / expected)
         if not good:
             shown = ", ".join(f"{a} = {args[a]:.6g}" for a in check.args)
-            notes.append(f"{check.function}({shown}) = {value:.6g}, but the simulated arm rests with "
-                         f"e = {expected:.6g}")
+            # how far off and in which direction, not the number itself (that would be an answer key)
+            notes.append(f"{check.function}({shown}) = {value:.6g}: {_how_far_off(value, expected)}")
     passed = sum(rows)
     if passed < len(rows) and len(ratios) == len(rows) and np.ptp(ratios) < 1e-3 * max(1.0, abs(ratios[0])):
         r = ratios[0]
-        hint = "the sign is wrong" if abs(r + 1) < 1e-3 else f"your answer is {r:.4g} times the true error everywhere"
+        if abs(r) < 1e-3:
+            hint = "your answer is zero everywhere, but the simulated arm does rest with an error"
+        elif abs(r + 1) < 1e-3:
+            hint = "the sign is wrong"
+        else:
+            hint = f"your answer is {r:.3g} times the true error everywhere"
         notes.insert(0, f"{hint} (E = q_d - q: a positive E means the arm rests at a smaller angle than the goal)")
     ok = passed == len(rows)
     msg = (f"matches the simulated steady-state error in all {len(rows)} cases (rtol {check.rtol:g})." if ok

@@ -32,7 +32,7 @@ def to_gradescope(report: Report) -> dict[str, Any]:
                       "output_format": "text", "tags": [c.type], "visibility": c.visibility})
     summary = f"{report.title}: {report.score:g} / {report.max_score:g}"
     if report.load_error:
-        summary += f"\nYour file could not be used: {report.load_error}"
+        summary += f"\n{report.load_problem()}"
     return {"score": report.score, "max_score": report.max_score, "execution_time": report.execution_time,
             "output": summary, "output_format": "text", "visibility": "visible", "stdout_visibility": "hidden",
             "tests": tests}
@@ -48,7 +48,7 @@ def to_prairielearn(report: Report) -> dict[str, Any]:
     score = view.score / view.max_score if view.max_score > 0 else 0.0
     tests = [{"name": c.name, "description": c.type, "points": c.points, "max_points": c.max_points,
               "message": c.message, "output": ""} for c in view.checks]
-    message = (f"Your file could not be used: {view.load_error}" if view.load_error
+    message = (view.load_problem() if view.load_error
                else f"{view.score:g} / {view.max_score:g} points")
     return {"gradable": True, "score": min(1.0, max(0.0, score)), "message": message,
             "output": view.to_text(), "tests": tests}

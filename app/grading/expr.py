@@ -89,7 +89,8 @@ def diagnose_terms(diff: np.ndarray, basis: np.ndarray, terms: Sequence[Term], w
         if abs(c) < 1e-6:
             continue
         if not term.in_model:
-            notes.append(f"{what} contains a term {term.name} (times {c:.3g}) that the model does not have")
+            scaled = term.name if abs(c - 1) < 1e-4 else f"{c:.3g} x {term.name}"
+            notes.append(f"{what} contains {scaled}, a term the model does not have")
         elif abs(c + 1) < 1e-4:
             notes.append(f"{what} misses the term {term.name}")
         elif abs(c + 2) < 1e-4:

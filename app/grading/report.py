@@ -91,12 +91,17 @@ class Report:
                 "max_score": self.max_score, "execution_time": self.execution_time,
                 "load_error": self.load_error, "checks": [c.to_dict() for c in self.checks]}
 
+    def load_problem(self) -> str:
+        """Why the file could not be used, as one sentence (``load_error`` capitalised), or ""."""
+        e = (self.load_error or "").strip()
+        return e[:1].upper() + e[1:] if e else ""
+
     def to_text(self) -> str:
         """A plain-text summary for the command line."""
         lines = [f"{self.exercise_id}: {self.title}", f"score {self.score:g} / {self.max_score:g}"
                  f"  ({self.execution_time:.1f} s)"]
         if self.load_error:
-            lines.append(f"  your file could not be used: {self.load_error}")
+            lines.append(f"  {self.load_problem()}")
         for c in self.checks:
             mark = "PASS" if c.passed else "FAIL"
             vis = "" if c.visibility == "visible" else f" [{c.visibility}]"

@@ -179,7 +179,7 @@ class SubprocessSession:
         reply, _ = self._request({"op": "load", "source": source}, (), timeout, "loading your file")
         if not reply["ok"]:
             self.close()
-            raise StudentException(_format_exception("your file could not be loaded", reply))
+            raise StudentException(_format_exception("your file failed while loading", reply))
         self.defined = list(reply["defined"])
 
     # -- framing ------------------------------------------------------------------
@@ -342,9 +342,8 @@ class SandboxAdapter:
             return self._runner.start(source, timeout=timeout)
         except SandboxError as exc:  # the sandbox's fault, never the student's: grade nothing
             raise GradingUnavailable(f"the sandbox could not start: {exc}") from None
-        except SubmissionError as exc:
-            raise type(exc)(f"your file could not be loaded: {exc}", function=exc.function,
-                            student_traceback=exc.student_traceback, line=exc.line, exc_type=exc.exc_type) from None
+        except SubmissionError:
+            raise  # its message already says what went wrong while loading, in one sentence
 
 
 class GradingUnavailable(RuntimeError):

@@ -79,7 +79,7 @@ export function reportView(report, opts = {}) {
   if (report.execution_time) total.append(el("span", { class: "muted" }, ` · ${Number(report.execution_time).toFixed(1)} s`));
   node.append(total);
   if (report.load_error) {
-    node.append(el("div", { class: "errorbox", role: "alert" }, el("strong", {}, "Your file could not be used: "),
+    node.append(el("div", { class: "errorbox", role: "alert" }, el("strong", {}, "Why every check failed: "),
       el("pre", { class: "msg" }, report.load_error)));
   }
 
