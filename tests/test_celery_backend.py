@@ -267,3 +267,21 @@ def test_the_server_sends_batches_to_celery_workers(cluster, database, tmp_path,
         assert status["recorded"] == 4
     after = _task_counts(app, workers)
     assert sum(after.values()) - sum(before.values()) == 4  # the Celery workers did the grading
+
+
+def test_an_item_over_its_time_limit_fails_with_a_reason_and_the_job_ends(cluster):
+    """The soft time limit (docs/course-operations.md): the item fails with "time limit exceeded" in the
+    worker, and the job still ends. The second item sleeps 10 ms and so finishes within the limit
+    (time.sleep returns None, which the worker records as a failed item with that reason)."""
+    from app.jobs import JobSpec
+    from app.jobs.celery_executor import CeleryJobExecutor
+
+    store, app, workers = cluster
+    executor = CeleryJobExecutor(store, app=app, queue=workers.queue)
+    job_id = executor.submit(JobSpec("grading", "time:sleep", [({"n": 0}, 60.0), ({"n": 1}, 0.01)], time_limit_s=1.0))
+    final = wait(executor, job_id, timeout=90, poll=0.1)  # far less than the 60 s the first item asks for
+    items = store.items(job_id)
+    # both items failed (for different reasons), so the job ends "failed", as with the local pool
+    assert final.status == "failed" and final.done == 2 and "every item failed" in final.error, final
+    assert items[0].status == "failed" and items[0].message == "time limit exceeded", items[0]
+    assert "returned NoneType" in items[1].message, items[1]  # it ran to its end, under the limit

@@ -18,19 +18,15 @@ So progress, cancellation and results work from any machine that reaches
 the database, and the same grades come out as with the local pool (the
 same task function runs on the same payload). Messages are acknowledged
 late and one at a time per worker process (``task_acks_late``,
-``worker_prefetch_multiplier = 1``), so a worker killed mid-item gets its
-message redelivered rather than lost.
+``worker_prefetch_multiplier = 1``). A worker killed mid-item does NOT yet
+finish its item by itself: the redelivered message only claims an item that
+is still pending, so the killed worker's item stays ``running`` until
+:meth:`CeleryJobExecutor.resume` re-queues it (leases that expire are the
+open work of the distributed-grading issue).
 
-Configuration (environment, read by the producer and the workers alike):
-
-=========================  ==============================  ==========================================
-variable                   default                         meaning
-=========================  ==============================  ==========================================
-LAB_CELERY_BROKER_URL      ``redis://127.0.0.1:6379/0``     the broker
-LAB_CELERY_QUEUE           ``lab-jobs``                     queue the items are sent to / consumed from
-LAB_DATABASE_URL           (as for the server)             the store the workers write to
-LAB_DATABASE_SCHEMA        (as for the server)             its PostgreSQL schema
-=========================  ==============================  ==========================================
+Configuration: LAB_CELERY_BROKER_URL, LAB_CELERY_QUEUE, LAB_DATABASE_URL and
+LAB_DATABASE_SCHEMA, read by the producer and the workers alike
+(docs/settings.md).
 
 Start a worker with::
 
