@@ -101,7 +101,10 @@ def test_api_docs_pages_load_nothing_from_the_internet(client, page):
     refs = re.findall(r'(?:src|href)=["\']([^"\']+)', html) + re.findall(r"url: *['\"]([^'\"]+)", html)
     assert refs and not re.search(r"https?://", html), refs
     for ref in refs:
-        assert client.get(ref).status_code == 200, ref
+        r = client.get(ref)
+        assert r.status_code == 200, ref
+        if ref.endswith(".js"):  # the bundles themselves name no outside address to load (ReDoc's logo did)
+            assert b"cdn.redoc.ly/redoc/logo-mini.svg" not in r.content, ref
 
 
 # -- simulations -------------------------------------------------------------------------------

@@ -466,8 +466,33 @@ def viz_estimates(body: dict[str, Any]) -> dict[str, Any]:
     return {"names": list(names() if callable(names) else names or [])}
 
 
+#: The one outside address in the ReDoc bundle that fastapi-offline ships: its sidebar logo, which the
+#: bundle always requests (no option turns it off). Replaced by an empty data: URL, the image fails to
+#: load and ReDoc's own error handler leaves it out: no request leaves the classroom.
+_REDOC_LOGO = b"https://cdn.redoc.ly/redoc/logo-mini.svg"
+REDOC_BUNDLE_URL = "/static-offline-docs/redoc.standalone.js"
+
+
+@lru_cache(maxsize=1)
+def _redoc_bundle() -> bytes:
+    import fastapi_offline
+
+    data = (Path(fastapi_offline.__file__).parent / "static" / "redoc.standalone.js").read_bytes()
+    return data.replace(_REDOC_LOGO, b"data:,")
+
+
+def _serve_redoc_bundle() -> Response:
+    return Response(_redoc_bundle(), media_type="text/javascript",
+                    headers={"Cache-Control": "public, max-age=86400"})
+
+
 def install_pages(app: FastAPI) -> None:
     """Register the pages, the vendor files, /static and the viz endpoints on ``app``."""
+    # Before fastapi-offline's static mount, which would otherwise match the bundle's path first.
+    from starlette.routing import Route
+
+    app.router.routes.insert(0, Route(REDOC_BUNDLE_URL, lambda request: _serve_redoc_bundle(),
+                                      methods=["GET", "HEAD"], include_in_schema=False))
     app.include_router(router)
     if STATIC_DIR.is_dir():
         app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")

@@ -104,14 +104,8 @@ def _redoc(page, server: str) -> None:
 
 PAGES = {"home": _home, "playground": _playground, "exercise": _exercise, "signin": _signin,
          "instructor": _instructor, "docs": _docs, "redoc": _redoc}
-#: Known leak (a bug to fix, not a behaviour to keep): the ReDoc bundle fastapi-offline serves
-#: always asks https://cdn.redoc.ly/redoc/logo-mini.svg for its "API docs by Redocly" sidebar logo
-#: (hard-coded, no option turns it off). The page works without it; the request must still go.
-REDOC_LEAK = pytest.mark.xfail(strict=True, raises=AssertionError,
-                               reason="ReDoc's bundle fetches its sidebar logo from cdn.redoc.ly")
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=REDOC_LEAK) if n == "redoc" else n for n in PAGES])
+# /redoc included: the ReDoc bundle's hard-coded logo address is replaced when served (app/api/pages.py).
+@pytest.mark.parametrize("name", list(PAGES))
 def test_page_works_with_no_internet(page, server, instructor_token, name: str) -> None:
     guard = Guard(page, server)
     if name == "instructor":
