@@ -68,8 +68,8 @@ def test_sweep_of_12_runs_json_and_csv(tmp_path):
                 for key, v in zip(keys, values):
                     assert _csv_value(row[key]) == v, key  # floats round-trip exactly (repr)
 
-        listed = c.get("/api/jobs").json()
-        assert listed[0]["id"] == accepted["job_id"]
+        listed = c.get("/api/jobs", headers={"X-Job-Token": accepted["job_token"]}).json()
+        assert [j["id"] for j in listed] == [accepted["job_id"]]
 
 
 def test_variations_deep_merge(tmp_path):
@@ -180,12 +180,13 @@ def test_killed_worker_fails_only_its_run(tmp_path):
 def test_cancel(tmp_path):
     with client_for(settings_for(tmp_path, workers=1)) as c:
         pool, executor = c.app.state.services.pool, c.app.state.services.executor
-        job_id = c.post("/api/sweeps", json={"base": exercise(duration=1.0, engine="plain"),
-                                             "grid": {"controller.params.kp": list(range(50, 70))}}).json()["job_id"]
+        accepted = c.post("/api/sweeps", json={"base": exercise(duration=1.0, engine="plain"),
+                                               "grid": {"controller.params.kp": list(range(50, 70))}}).json()
+        job_id, mine = accepted["job_id"], {"X-Job-Token": accepted["job_token"]}
         wait_job(c, job_id, until=("running",))
-        r = c.delete(f"/api/jobs/{job_id}")
+        r = c.delete(f"/api/jobs/{job_id}", headers=mine)
         assert r.status_code == 200 and r.json()["status"] == "cancelled"
-        assert c.delete(f"/api/jobs/{job_id}").status_code == 409
+        assert c.delete(f"/api/jobs/{job_id}", headers=mine).status_code == 409
 
         def nothing_of_the_job_left() -> bool:  # neither tracked by the runner nor queued or running in the pool
             tags = [tag for tag in pool.running().values() if isinstance(tag, tuple)]
@@ -251,3 +252,32 @@ def test_cli_sweep_writes_csv(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "app", "sweep", str(bad)], cwd=ROOT, capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 2 and "runs.1.controller" in proc.stderr
+
+
+def test_jobs_are_scoped_to_whoever_started_them(tmp_path):
+    """GET /api/jobs lists only the caller's jobs (their X-Job-Token), DELETE needs the job's token; the
+    instructor sees and cancels everything. The id alone still reads a sweep's progress (shareable)."""
+    from pathlib import Path
+
+    slow = {"base": exercise(duration=1.0, engine="plain"), "grid": {"controller.params.kp": list(range(50, 60))}}
+    with client_for(settings_for(tmp_path, workers=1)) as c:
+        a = c.post("/api/sweeps", json=slow).json()
+        b = c.post("/api/sweeps", json=slow).json()
+        assert a["job_token"] != b["job_token"] and len(a["job_token"]) >= 32
+        assert c.get("/api/jobs").json() == []  # anonymous, no token: nothing, not everyone's jobs
+        assert [j["id"] for j in c.get("/api/jobs", headers={"X-Job-Token": a["job_token"]}).json()] == [a["job_id"]]
+        both = c.get("/api/jobs", headers={"X-Job-Token": f"{a['job_token']}, {b['job_token']}"}).json()
+        assert {j["id"] for j in both} == {a["job_id"], b["job_id"]}
+        assert c.get("/api/jobs", headers={"X-Job-Token": "guess"}).json() == []
+        # cancelling: not without the token, not with another job's
+        for headers in ({}, {"X-Job-Token": b["job_token"]}, {"X-Job-Token": "guess"}):
+            r = c.delete(f"/api/jobs/{a['job_id']}", headers=headers)
+            assert r.status_code == 403 and "X-Job-Token" in r.json()["message"], r.text
+        assert c.get(f"/api/jobs/{a['job_id']}").status_code == 200  # the id still reads progress
+        assert c.delete("/api/jobs/nope", headers={"X-Job-Token": a["job_token"]}).status_code == 404
+        # the instructor sees both and cancels b without its token
+        token = Path(c.app.state.course.instructor_token_file).read_text().strip()
+        inst = {"Authorization": f"Bearer {token}"}
+        assert {j["id"] for j in c.get("/api/jobs", headers=inst).json()} >= {a["job_id"], b["job_id"]}
+        assert c.delete(f"/api/jobs/{b['job_id']}", headers=inst).status_code == 200
+        assert c.delete(f"/api/jobs/{a['job_id']}", headers={"X-Job-Token": a["job_token"]}).status_code == 200

@@ -10,7 +10,9 @@ from fastapi.responses import PlainTextResponse
 from app.api import catalog
 from app.api.schemas import (ControllerItem, ErrorResponse, Health, JobResults, JobStatus, ModelItem,
                              SimulationRequest, SimulationResponse, SweepAccepted, TrajectoryItem)
-from app.api.service import Services
+from app.api.auth_routes import principal
+from app.api.service import JOB_TOKEN_HEADER, Services
+from app.course.service import CourseError
 from app.jobs.sweep import SweepRequest
 
 __all__ = ["router"]
@@ -82,9 +84,27 @@ def create_sweep(body: SweepRequest, request: Request) -> dict[str, Any]:
     return _services(request).create_sweep(body)
 
 
-@router.get("/jobs", response_model=list[JobStatus], tags=["jobs"], summary="Recent jobs")
+def _job_tokens(request: Request) -> list[str]:
+    raw = request.headers.get(JOB_TOKEN_HEADER, "")
+    return [t.strip() for t in raw.split(",") if t.strip()][:100]
+
+
+def _is_instructor(request: Request) -> bool:
+    course = getattr(request.app.state, "course", None)
+    if course is None:
+        return False
+    try:
+        return principal(request).is_instructor
+    except CourseError:
+        return False
+
+
+@router.get("/jobs", response_model=list[JobStatus], tags=["jobs"], summary="Recent jobs (yours, or all for the "
+            "instructor)")
 def list_jobs(request: Request, limit: int = Query(50, ge=1, le=1000)) -> list[dict[str, Any]]:
-    return _services(request).list_jobs(limit)
+    """The jobs whose ``job_token`` (from ``POST /api/sweeps``) is sent in the X-Job-Token header (several
+    separated by commas), newest first; every job, course grading jobs included, for the instructor."""
+    return _services(request).list_jobs(limit, _job_tokens(request), _is_instructor(request))
 
 
 @router.get("/jobs/{job_id}", response_model=JobStatus, tags=["jobs"], responses=_404, summary="Job progress")
@@ -105,7 +125,8 @@ def get_results(job_id: str, request: Request,
 
 
 @router.delete("/jobs/{job_id}", response_model=JobStatus, tags=["jobs"],
-               responses={**_404, 409: {"model": ErrorResponse, "description": "the job has already ended"}},
-               summary="Cancel a job")
+               responses={**_404, 409: {"model": ErrorResponse, "description": "the job has already ended"},
+                          403: {"model": ErrorResponse, "description": "neither the job's token nor the instructor"}},
+               summary="Cancel a job (its starter, with X-Job-Token, or the instructor)")
 def cancel_job(job_id: str, request: Request) -> dict[str, Any]:
-    return _services(request).cancel_job(job_id)
+    return _services(request).cancel_job(job_id, _job_tokens(request), _is_instructor(request))

@@ -167,6 +167,8 @@ class SweepAccepted(BaseModel):
     job_id: str
     status: str
     total: int = Field(description="number of runs")
+    job_token: str = Field(description="shown only now: send it as X-Job-Token to list (GET /api/jobs) or "
+                                       "cancel (DELETE /api/jobs/{id}) this job; the id alone reads its progress")
     status_url: str
     results_url: str
 

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import hashlib
+import hmac
 import json
+import secrets
 import logging
 import subprocess
 import sys
@@ -25,9 +28,18 @@ from app.settings import Settings
 from app.store import Store
 from app.store.preflight import StorageError, check_database, check_folder, check_writable, describe_db_error
 
-__all__ = ["Services", "DEFAULT_POINTS", "FastPathWarmer"]
+__all__ = ["Services", "DEFAULT_POINTS", "FastPathWarmer", "JOB_TOKEN_HEADER", "job_token_digest"]
 
 log = logging.getLogger("app.api")
+
+#: The header that carries job tokens (one, or several separated by commas).
+JOB_TOKEN_HEADER = "X-Job-Token"
+
+
+def job_token_digest(token: str) -> str:
+    """What the store keeps of a job token: its SHA-256 (a leaked database does not cancel jobs)."""
+    return hashlib.sha256(token.encode()).hexdigest()
+
 
 #: Samples per series when the request does not say.
 DEFAULT_POINTS = 400
@@ -257,8 +269,9 @@ class Services:
 
     # -- sweeps and jobs -----------------------------------------------------------
     def create_sweep(self, req: SweepRequest) -> dict[str, Any]:
-        """Validate every run up front, then queue the job; returns at once."""
-        _, _, executor = self._need()
+        """Validate every run up front, then queue the job; returns at once, with the job's ``job_token``
+        (shown only now), which lists and cancels it."""
+        store, _, executor = self._need()
         self._check_limits(req.base, ("body", "base"))
         try:
             runs = expand_sweep(req, self.settings.max_sweep_runs, self.settings.max_ticks)
@@ -269,7 +282,9 @@ class Services:
                        spec=req.model_dump(mode="json", exclude_unset=True),
                        time_limit_s=self.settings.run_time_limit_s)
         job_id = executor.submit(spec)
-        return {"job_id": job_id, "status": "queued", "total": len(runs),
+        token = secrets.token_urlsafe(24)
+        store.set_capability(job_id, job_token_digest(token))
+        return {"job_id": job_id, "status": "queued", "total": len(runs), "job_token": token,
                 "status_url": f"/api/jobs/{job_id}", "results_url": f"/api/jobs/{job_id}/results"}
 
     def job_status(self, job_id: str) -> dict[str, Any]:
@@ -279,9 +294,20 @@ class Services:
             raise ApiError(404, [(("path", "job_id"), f"no job with id {job_id!r}")], "not_found")
         return dict(p.__dict__)
 
-    def list_jobs(self, limit: int) -> list[dict[str, Any]]:
+    def list_jobs(self, limit: int, tokens: list[str], everything: bool) -> list[dict[str, Any]]:
+        """Every job for the instructor (``everything``); otherwise only the jobs whose tokens are given."""
         store, _, _ = self._need()
-        return [self.job_status(j.id) for j in store.list_jobs(limit)]
+        jobs = (store.list_jobs(limit) if everything else
+                store.jobs_with_capabilities([job_token_digest(t) for t in tokens], limit))
+        return [self.job_status(j.id) for j in jobs]
+
+    def may_control(self, job_id: str, tokens: list[str], everything: bool) -> bool:
+        """Whether the caller may cancel ``job_id``: the instructor, or the holder of the job's token."""
+        if everything:
+            return True
+        store, _, _ = self._need()
+        digest = store.capability_digest(job_id)
+        return digest is not None and any(hmac.compare_digest(job_token_digest(t), digest) for t in tokens)
 
     def job_results(self, job_id: str) -> dict[str, Any]:
         store, _, _ = self._need()
@@ -294,9 +320,13 @@ class Services:
         self.job_status(job_id)
         return results_csv(store.items(job_id))
 
-    def cancel_job(self, job_id: str) -> dict[str, Any]:
+    def cancel_job(self, job_id: str, tokens: list[str], everything: bool) -> dict[str, Any]:
         _, _, executor = self._need()
         status = self.job_status(job_id)
+        if not self.may_control(job_id, tokens, everything):
+            raise ApiError(403, [(("header", JOB_TOKEN_HEADER),
+                                  "only whoever started this job (its job_token in the X-Job-Token header) or "
+                                  "the instructor may cancel it")], "forbidden")
         if not executor.cancel(job_id):
             raise ApiError(409, [(("path", "job_id"), f"job {job_id} has already ended ({status['status']})")],
                            "conflict")

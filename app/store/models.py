@@ -14,7 +14,7 @@ from typing import Any, Optional
 from sqlalchemy import JSON, Float, ForeignKey, Index, Integer, String, Text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-__all__ = ["Base", "JobRow", "JobItemRow", "StoreProbeRow"]
+__all__ = ["Base", "JobRow", "JobItemRow", "StoreProbeRow", "JobCapabilityRow"]
 
 
 class Base(DeclarativeBase):
@@ -73,3 +73,13 @@ class StoreProbeRow(Base):
     key: Mapped[str] = mapped_column(String(32), primary_key=True)
     written_at: Mapped[float] = mapped_column(Float)
     writer: Mapped[str] = mapped_column(String(64))
+
+
+class JobCapabilityRow(Base):
+    """The SHA-256 digest of the token that lets whoever started a job list and cancel it (the token itself
+    is returned once, when the job is created). Jobs without a row (course jobs) belong to the instructor."""
+
+    __tablename__ = "job_capabilities"
+
+    job_id: Mapped[str] = mapped_column(String(64), ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
+    digest: Mapped[str] = mapped_column(String(64), index=True)

@@ -20,7 +20,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import sessionmaker
 from sqlalchemy.pool import StaticPool
 
-from app.store.models import Base, JobItemRow, JobRow
+from app.store.models import Base, JobCapabilityRow, JobItemRow, JobRow
 
 __all__ = ["Store", "JobRecord", "ItemRecord", "JOB_STATUSES", "ACTIVE_JOB_STATUSES", "FINAL_JOB_STATUSES",
            "PENDING", "RUNNING", "CANCELLED", "FAILED", "make_engine"]
@@ -204,6 +204,27 @@ class Store:
             if statuses is not None:
                 q = q.where(JobRow.status.in_(list(statuses)))
             return [_job(r) for r in s.scalars(q)]
+
+    def set_capability(self, job_id: str, digest: str) -> None:
+        """Remember the digest of the token that owns ``job_id`` (see :class:`JobCapabilityRow`)."""
+        with self._session.begin() as s:
+            s.merge(JobCapabilityRow(job_id=job_id, digest=digest))
+
+    def jobs_with_capabilities(self, digests: Iterable[str], limit: int = 100) -> list[JobRecord]:
+        """The jobs owned by any of ``digests``, newest first."""
+        digests = list(digests)
+        if not digests:
+            return []
+        with self._session() as s:
+            q = (select(JobRow).join(JobCapabilityRow, JobCapabilityRow.job_id == JobRow.id)
+                 .where(JobCapabilityRow.digest.in_(digests)).order_by(JobRow.created_at.desc()).limit(limit))
+            return [_job(r) for r in s.scalars(q)]
+
+    def capability_digest(self, job_id: str) -> str | None:
+        """The owner's token digest, or None for a job without one (a course job: the instructor's)."""
+        with self._session() as s:
+            row = s.get(JobCapabilityRow, job_id)
+            return row.digest if row is not None else None
 
     def active_jobs(self) -> list[JobRecord]:
         """Jobs with work left (queued, running, interrupted), oldest first."""
