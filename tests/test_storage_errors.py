@@ -122,3 +122,19 @@ def test_health_answers_503_while_the_disk_is_full_and_recovers(tmp_path):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(10)
+
+
+def test_the_data_folder_and_database_are_private(tmp_path):
+    """Other local users must not read submissions: a data folder the server makes is 0700, lab.db and its
+    WAL 0600 (an existing folder is left as the operator made it: it might be /tmp)."""
+    import stat
+
+    from test_api_support import client_for, settings_for
+
+    data = tmp_path / "data"  # made by the server
+    with client_for(settings_for(data)) as client:
+        assert client.get("/api/health").json()["database"]["writable"] is True  # a write: the WAL exists
+        modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in data.iterdir()}
+    assert stat.S_IMODE(data.stat().st_mode) == 0o700
+    assert modes["lab.db"] == 0o600 and modes["instructor_token"] == 0o600, modes
+    assert all(m & 0o077 == 0 for name, m in modes.items() if name.startswith("lab.db")), modes

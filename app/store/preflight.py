@@ -43,7 +43,7 @@ def _cause(exc: OSError) -> str:
 
 
 def check_folder(path: str | os.PathLike[str], what: str = "data folder") -> Path:
-    """Create ``path`` if missing and prove it takes a file (write, flush to disk, remove).
+    """Create ``path`` if missing (mode 0700) and prove it takes a file (write, flush to disk, remove).
 
     Raises
     ------
@@ -52,7 +52,11 @@ def check_folder(path: str | os.PathLike[str], what: str = "data folder") -> Pat
     """
     p = Path(path).expanduser()
     try:
-        p.mkdir(parents=True, exist_ok=True)
+        if not p.exists():
+            # Submissions, reports and secrets live here: no other local user may read them. (An existing
+            # folder is the operator's choice and is left alone: it may be /tmp or a shared mount.)
+            p.mkdir(parents=True, exist_ok=True)
+            os.chmod(p, 0o700)
     except OSError as exc:
         raise StorageError(f"cannot create the {what} {p}: {_cause(exc)}") from None
     try:

@@ -9,6 +9,7 @@ plain frozen dataclasses, detached from any session.
 from __future__ import annotations
 
 import math
+import os
 import time
 import uuid
 from dataclasses import dataclass
@@ -115,7 +116,12 @@ def make_engine(url: str, schema: str | None = None) -> Engine:
         db = u.database or ""
         memory = db in ("", ":memory:") or db.startswith("file::memory:")
         if not memory and not db.startswith("file:"):
-            Path(db).expanduser().parent.mkdir(parents=True, exist_ok=True)
+            f = Path(db).expanduser()
+            f.parent.mkdir(parents=True, exist_ok=True)
+            # The file holds every submission: 0600 (SQLite gives its -wal and -shm files the same mode).
+            os.close(os.open(f, os.O_CREAT | os.O_RDWR, 0o600))
+            if f.stat().st_uid == os.geteuid() and f.stat().st_mode & 0o077:
+                os.chmod(f, 0o600)
         kwargs: dict[str, Any] = {"connect_args": {"check_same_thread": False, "timeout": 30}}
         if memory:
             kwargs["poolclass"] = StaticPool
