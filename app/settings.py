@@ -93,7 +93,9 @@ class Settings(SandboxSettings):
                                                    "folder, else ./data)")
     session_lifetime_s: float = Field(43_200.0, gt=0, description="lifetime of a browser session [s]")
     api_token_lifetime_s: float = Field(7_776_000.0, gt=0, description="lifetime of an API token [s]")
-    login_max_failures: int = Field(5, ge=1, description="failed sign-ins per student id per window")
+    login_max_failures: int = Field(5, ge=1, description="failed sign-ins per (student id or instructor, client address) pair "
+                                                   "per window, then 429 for that pair; beyond it, failures for a "
+                                                   "student id from any address add a growing delay (at most 60 s)")
     login_max_failures_per_client: int = Field(20, ge=1, description="failed sign-ins per client address per window")
     login_window_s: float = Field(900.0, gt=0, description="window of the sign-in rate limit [s]")
     grading_threads: int = Field(2, ge=1, le=64, description="submissions graded at the same time")

@@ -89,8 +89,9 @@ class Course:
         self.clock = Clock(T0)
         self.svc.clock = self.clock
         self.svc.grader = fake_grader
-        self.svc.id_limiter._failures.clear()
+        self.svc.pair_limiter._failures.clear()
         self.svc.client_limiter._failures.clear()
+        self.svc.id_delay.clear()
         self.token = (tmp / "instructor_token").read_text().strip()
         self.responses: list[str] = []  # every body a student or anonymous caller received
 
@@ -260,20 +261,44 @@ def test_csrf_required_for_cookie_requests_bearer_exempt(course, roster):
                   json={"id": "a", "title": "A", "exercises": [EX], "due_at": "2030-01-01T00:00:00Z"}).status_code == 201
 
 
-def test_sign_in_rate_limited_per_id_and_per_client(course, roster):
-    c = course.client()
+def test_sign_in_limits_cannot_be_turned_against_a_user(course, roster):
+    """Failures count per (id, address) and per address; per id alone they only add a short, growing
+    delay. So an attacker who fails five times for s1 locks out only themselves; s1 signs in from their own
+    address after at most a short wait, and the instructor is never locked out by someone else."""
+    now = [1000.0]
+    course.svc.id_delay.clock = course.svc.pair_limiter.clock = course.svc.client_limiter.clock = lambda: now[0]
+    attacker, student = course.client(), TestClient(course.app, client=("127.0.0.2", 40000))
     limit = course.svc.settings.login_max_failures
     for _ in range(limit):
-        assert c.post("/api/auth/login", json={"student_id": "s1", "code": "guess"}).status_code == 401
-    r = c.post("/api/auth/login", json={"student_id": "s1", "code": roster["s1"]})  # even the right code
+        assert attacker.post("/api/auth/login", json={"student_id": "s1", "code": "guess"}).status_code == 401
+    r = attacker.post("/api/auth/login", json={"student_id": "s1", "code": roster["s1"]})  # the attacker's pair
     assert r.status_code == 429 and int(r.headers["Retry-After"]) > 0 and "too many" in r.json()["message"]
-    assert c.post("/api/auth/login", json={"student_id": "s2", "code": roster["s2"]}).status_code == 200
-    # per client address: failures spread over many ids
+    # the student, elsewhere: the per-id delay after `limit` failures is 1 s, then the right code works
+    r = student.post("/api/auth/login", json={"student_id": "s1", "code": roster["s1"]})
+    assert r.status_code == 429 and int(r.headers["Retry-After"]) <= 1, r.headers
+    now[0] += 1.0
+    assert student.post("/api/auth/login", json={"student_id": "s1", "code": roster["s1"]}).status_code == 200
+    # the delay grows with the failures but stays short: 12 guesses from many addresses, each after the
+    # previous delay (attempts during a delay are refused unread, so they do not count) -> at most 60 s
+    for i in range(12):
+        now[0] += 61
+        r = TestClient(course.app, client=(f"127.0.1.{i}", 1)).post("/api/auth/login",
+                                                                    json={"student_id": "s2", "code": "guess"})
+        assert r.status_code == 401, r.text
+    wait = int(student.post("/api/auth/login", json={"student_id": "s2", "code": roster["s2"]}).headers["Retry-After"])
+    assert 30 <= wait <= 60, wait
+    now[0] += 60
+    assert student.post("/api/auth/login", json={"student_id": "s2", "code": roster["s2"]}).status_code == 200
+    # the instructor: an attacker's wrong tokens block only the attacker's address
+    for _ in range(limit):
+        assert attacker.post("/api/auth/login", json={"instructor_token": "guess" * 5}).status_code == 401
+    assert attacker.post("/api/auth/login", json={"instructor_token": "guess" * 5}).status_code == 429
+    assert student.post("/api/auth/login", json={"instructor_token": course.token}).status_code == 200
+    # per client address: one address guessing many ids is stopped
     per_client = course.svc.settings.login_max_failures_per_client
-    for i in range(per_client - limit):
-        c.post("/api/auth/login", json={"student_id": f"x{i}", "code": "guess"})
-    assert c.post("/api/auth/login", json={"student_id": "s3", "code": roster["s3"]}).status_code == 429
-    assert c.post("/api/auth/login", json={"instructor_token": "guess" * 5}).status_code == 429
+    for i in range(per_client):
+        attacker.post("/api/auth/login", json={"student_id": f"x{i}", "code": "guess"})
+    assert attacker.post("/api/auth/login", json={"student_id": "s3", "code": roster["s3"]}).status_code == 429
 
 
 # -- access rules ----------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-__all__ = ["hash_code", "verify_code", "new_access_code", "new_token", "token_digest", "instructor_token",
+__all__ = ["FailureDelay", "hash_code", "verify_code", "new_access_code", "new_token", "token_digest", "instructor_token",
            "RateLimiter", "RosterEntry", "RosterError", "parse_roster", "STUDENT_ID"]
 
 #: Allowed student ids (they appear in URLs and file names of batch uploads).
@@ -97,6 +97,48 @@ def instructor_token(configured: str | None, data_dir: Path) -> tuple[str, Path 
     with os.fdopen(fd, "w") as f:
         f.write(token + "\n")
     return token, path, True
+
+
+class FailureDelay:
+    """A growing wait between attempts for a key with many recent failures (never a long lockout).
+
+    The first ``free`` failures in ``window_s`` cost nothing; after that each further attempt must wait
+    ``min(2 ** (n - free), max_delay_s)`` seconds after the last failure (n failures in the window). Used
+    per student id across all addresses: an attacker spread over many addresses is slowed to one guess
+    a minute per id, while the student, whoever failed before, waits at most ``max_delay_s``.
+    """
+
+    def __init__(self, free: int, window_s: float, max_delay_s: float = 60.0,
+                 clock: Callable[[], float] = time.monotonic):
+        self.free, self.window_s, self.max_delay_s = free, window_s, max_delay_s
+        self._limiter = RateLimiter(10**9, window_s, clock)  # only its sliding window of failure times
+
+    @property
+    def clock(self) -> Callable[[], float]:
+        return self._limiter.clock
+
+    @clock.setter
+    def clock(self, value: Callable[[], float]) -> None:
+        self._limiter.clock = value
+
+    def retry_after(self, key: str) -> float:
+        with self._limiter._lock:
+            now = self.clock()
+            q = self._limiter._prune(key, now)
+            n = len(q)
+            if n < self.free or not q:
+                return 0.0
+            wait = min(2.0 ** (n - self.free), self.max_delay_s)
+            return max(0.0, q[-1] + wait - now)
+
+    def fail(self, key: str) -> None:
+        self._limiter.fail(key)
+
+    def reset(self, key: str) -> None:
+        self._limiter.reset(key)
+
+    def clear(self) -> None:
+        self._limiter._failures.clear()
 
 
 class RateLimiter:

@@ -42,7 +42,7 @@ from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 
-from app.course.auth import (RateLimiter, RosterError, hash_code, instructor_token, new_access_code,
+from app.course.auth import (FailureDelay, RateLimiter, RosterError, hash_code, instructor_token, new_access_code,
                              new_token, parse_roster, token_digest, verify_code)
 from app.course.render import render_statement
 from app.grading import (Exercise, ExerciseNotFound, GradingUnavailable, Report, grade, grading_availability,
@@ -218,8 +218,11 @@ class CourseService:
         self._instructor_token: Optional[str] = None
         self.instructor_token_file: Optional[Path] = None
         self._pool: Optional[ThreadPoolExecutor] = None
-        self.id_limiter = RateLimiter(settings.login_max_failures, settings.login_window_s)
+        # Sign-in limits an attacker cannot turn against a user: failures count per (id, address) pair and
+        # per address; per id alone (an attacker spread over addresses) they only add a short, growing delay.
+        self.pair_limiter = RateLimiter(settings.login_max_failures, settings.login_window_s)
         self.client_limiter = RateLimiter(settings.login_max_failures_per_client, settings.login_window_s)
+        self.id_delay = FailureDelay(settings.login_max_failures, settings.login_window_s)
 
     # -- life cycle -----------------------------------------------------------------
     def data_dir(self) -> Path:
@@ -293,7 +296,7 @@ class CourseService:
         row = s.get(StudentRow, student_id)
         return row.name if row is not None else None
 
-    def _limited(self, keys: list[tuple[RateLimiter, str]]) -> None:
+    def _limited(self, keys: list[tuple[Any, str]]) -> None:
         wait = max(lim.retry_after(k) for lim, k in keys)
         if wait > 0:
             raise CourseError(429, (), f"too many failed sign-in attempts; try again in {math.ceil(wait)} s",
@@ -303,11 +306,16 @@ class CourseService:
               ) -> tuple[Principal, str]:
         """Check credentials and open a session: ``(principal, cookie value)``.
 
-        Failed attempts are counted per student id (or "instructor") and per
-        client address; over the limit every attempt (even a right one) gets 429.
+        Failed attempts are counted per (student id or "instructor", client address) pair and per client
+        address: over either limit that pair or address gets 429 for the window, so failures from one
+        address never lock out the same id elsewhere. Per student id across addresses, failures beyond
+        the free ones add a growing delay (at most a minute), not a lockout. The instructor has no
+        per-id delay: an attacker can only block their own address.
         """
         who = "instructor" if token is not None else f"student:{student_id}"
-        keys = [(self.id_limiter, who), (self.client_limiter, client)]
+        keys: list[tuple[Any, str]] = [(self.pair_limiter, f"{who}|{client}"), (self.client_limiter, client)]
+        if token is None:
+            keys.append((self.id_delay, who))
         self._limited(keys)
         if token is not None:
             ok = bool(self._instructor_token) and hmac.compare_digest(token.encode(), self._instructor_token.encode())
@@ -322,7 +330,8 @@ class CourseService:
             for lim, k in keys:
                 lim.fail(k)
             raise CourseError(401, ("body",), "the credentials are not valid", "unauthorized")
-        self.id_limiter.reset(who)
+        self.pair_limiter.reset(f"{who}|{client}")
+        self.id_delay.reset(who)
         cookie, csrf = new_token(), new_token()
         now = self.clock()
         with self._db().begin() as s:
