@@ -91,7 +91,11 @@ def _serve(args: argparse.Namespace) -> int:
     except StorageError as exc:
         print(f"cannot start: {exc}", file=sys.stderr)
         return EXIT_UNAVAILABLE
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=args.log_level)
+    # uvicorn trusts X-Forwarded-For from 127.0.0.1 by default, which would let anything behind a local
+    # proxy pick its own client address (and dodge the per-address sign-in limit): only listed proxies.
+    trusted = ",".join(x.strip() for x in settings.trusted_proxies.split(",") if x.strip())
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=args.log_level,
+                proxy_headers=bool(trusted), forwarded_allow_ips=trusted or None)
     return 0
 
 

@@ -87,6 +87,10 @@ class Settings(SandboxSettings):
     resume_jobs: bool = Field(True, description="re-queue the unfinished items of interrupted jobs on start-up")
     host: str = Field("127.0.0.1", description="address `python -m app serve` binds to")
     port: int = Field(8000, ge=0, le=65535, description="port `python -m app serve` listens on")
+    trusted_proxies: str = Field(
+        "", description="comma-separated addresses (or CIDR ranges) of reverse proxies whose X-Forwarded-For "
+                        "and X-Forwarded-Proto `python -m app` believes; empty (the default): none, the "
+                        "client address is the TCP peer's")
     instructor_token: str | None = Field(None, min_length=16, repr=False,
                                          description="instructor credential (generated into the data dir if unset)")
     data_dir: str | None = Field(None, description="folder for generated secrets (default: the SQLite file's "
