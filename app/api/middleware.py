@@ -1,4 +1,5 @@
-"""Request-body guard: a size limit (413) and strict JSON (no NaN/Infinity, bounded nesting).
+"""Request-body guard: a size limit (413), unambiguous framing (400) and strict JSON (no NaN/Infinity,
+bounded nesting).
 
 Python's :func:`json.loads`, which FastAPI uses, accepts the non-standard
 tokens ``NaN``, ``Infinity`` and ``-Infinity`` and turns ``1e999`` into
@@ -66,7 +67,20 @@ class BodyGuard:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        headers = {k.lower(): v for k, v in scope.get("headers", [])}
+        raw = [(k.lower(), v) for k, v in scope.get("headers", [])]
+        # An ambiguous request is refused, never passed around the guard: with two Content-Type headers
+        # this guard and FastAPI used to read different ones (the last and the first).
+        for name in (b"content-type", b"content-length"):
+            n = sum(1 for k, _ in raw if k == name)
+            if n > 1:
+                await _error(400, ["header", name.decode()], f"sent {n} times; send it once",
+                             "ambiguous_request")(scope, receive, send)
+                return
+        headers = dict(raw)
+        if b"content-length" in headers and b"transfer-encoding" in headers:
+            await _error(400, ["header", "content-length"], "sent together with Transfer-Encoding; send one",
+                         "ambiguous_request")(scope, receive, send)
+            return
         too_big = _error(413, ["body"], f"the request body exceeds the limit of {self.max_bytes} bytes",
                          "request_too_large")
         length = headers.get(b"content-length")
@@ -93,6 +107,10 @@ class BodyGuard:
             if not message.get("more_body", False):
                 break
         body = b"".join(chunks)
+        if length is not None and int(length) != len(body):
+            await _error(400, ["header", "content-length"], f"says {int(length)} bytes but the body has {len(body)}",
+                         "ambiguous_request")(scope, receive, send)
+            return
         ctype = headers.get(b"content-type", b"").decode("latin-1").lower()
         if body.strip() and ("json" in ctype or not ctype):
             try:
