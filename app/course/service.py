@@ -399,7 +399,8 @@ class CourseService:
                         "first_name": e.first_name, "email": e.email}
                 if code is not None:
                     item["code"] = code
-                    item["signin_link"] = f"/signin?student={e.student_id}&code={code}"
+                    # a fragment: browsers never send it, so the code stays out of every access log
+                    item["signin_link"] = f"/signin#student={e.student_id}&code={code}"
                 out.append(item)
         return {"created": created, "updated": updated, "students": out}
 

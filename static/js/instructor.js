@@ -108,7 +108,7 @@ export function csvSafe(v) {
 }
 
 function showCodes(list) {
-  const link = (s) => s.signin_url || s.signin_link || s.link || `${location.origin}/signin?student=${encodeURIComponent(s.student_id)}&code=${encodeURIComponent(s.access_code || s.code)}`;
+  const link = (s) => s.signin_url || s.signin_link || s.link || `${location.origin}/signin#student=${encodeURIComponent(s.student_id)}&code=${encodeURIComponent(s.access_code || s.code)}`;
   const abs = (u) => (u.startsWith("/") ? location.origin + u : u);
   const rows = list.map((s) => el("tr", {}, el("td", {}, s.student_id), el("td", {}, s.name || [s.first_name, s.last_name].filter(Boolean).join(" ")),
     el("td", { class: "codes" }, s.access_code || s.code), el("td", {}, el("a", { href: abs(link(s)) }, "sign-in link"))));

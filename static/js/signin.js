@@ -1,8 +1,11 @@
-// Sign-in page: a student's ID and access code (filled from ?student=&code= of a sign-in link).
+// Sign-in page: a student's ID and access code, filled from a sign-in link's fragment
+// (#student=&code=, never sent to the server, so never in an access log; ?student=&code= of older links
+// still works).
 import { ApiError, request, showIdentity, whoami } from "./api.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
+for (const [k, v] of new URLSearchParams(location.hash.slice(1))) params.set(k, v);
 
 function nextURL() {
   const n = params.get("next") || "/";

@@ -50,7 +50,7 @@ def students(server, instructor_token, api_call) -> dict[str, str]:
 
 
 def _sign_in(page, server, sid, code, next_path="/"):
-    page.goto(f"{server}/signin?student={sid}&code={code}&next={next_path}")
+    page.goto(f"{server}/signin?next={next_path}#student={sid}&code={code}")
     page.wait_for_url(f"{server}{next_path}*", timeout=30_000)
 
 
@@ -221,7 +221,7 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
     page.click("#roster-btn")
     page.wait_for_selector("#codes-table tbody tr")
     assert page.locator("#codes-table tbody tr").count() == 2
-    assert page.locator("#codes-table a[href*='/signin?student=b201&code=']").count() == 1
+    assert page.locator("#codes-table a[href*='/signin#student=b201&code=']").count() == 1
     page.screenshot(path=str(artifacts / "instructor-roster-1280.png"), full_page=True)
 
     # batch: upload a zip, watch the progress bar, see the results

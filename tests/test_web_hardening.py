@@ -1,4 +1,6 @@
-"""CSV injection: no cell of a CSV the app writes starts a spreadsheet formula (OWASP's rule: text that
+"""Web hardening: CSV injection, and access codes kept out of URLs.
+
+CSV injection: no cell of a CSV the app writes starts a spreadsheet formula (OWASP's rule: text that
 starts with = + - @, a tab or a carriage return gets a leading apostrophe; numbers stay numbers).
 
 A hostile roster is imported and every CSV that carries its names is read back cell by cell:
@@ -81,3 +83,14 @@ def test_a_bare_carriage_return_in_a_roster_ends_a_line_instead_of_a_500(tmp_pat
                         headers={"Authorization": f"Bearer {token}", "content-type": "text/csv"})
         assert r.status_code == 200, r.text
         assert [s["student_id"] for s in r.json()["students"]] == ["s1"]
+
+
+def test_sign_in_links_keep_the_access_code_out_of_the_url_the_server_sees(tmp_path):
+    # the code travels in the fragment (#...), which browsers never send: no access log can record it
+    with client_for(settings_for(tmp_path)) as client:
+        token = Path(client.app.state.course.instructor_token_file).read_text().strip()
+        r = client.post("/api/instructor/roster", content="student_id,name,email\ns1,Ada Lovelace,a@x.org\n",
+                        headers={"Authorization": f"Bearer {token}", "content-type": "text/csv"})
+        s = r.json()["students"][0]
+        path, _, fragment = s["signin_link"].partition("#")
+        assert path == "/signin" and fragment == f"student=s1&code={s['code']}", s["signin_link"]
