@@ -152,7 +152,7 @@ WRONG = {
         "joint_damping.py": (["control() is the law of Exercise 10.16",
                               "vdot() is the rate of v along the closed loop",
                               "the arm comes to rest at the equilibrium under your law"],
-            "contains a term -K_v thd (joint-space damping)"),
+            "contains -K_v thd (joint-space damping), a term the model does not have"),
         "wrong_sign.py": (["control() is the law of Exercise 10.16",
                            "the arm comes to rest at the equilibrium under your law",
                            "rest at the equilibrium from another start (hidden)"],
