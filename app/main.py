@@ -18,7 +18,7 @@ from fastapi_offline import FastAPIOffline
 
 from app.api.errors import install_error_handlers
 from app.api.exercise_routes import install_course
-from app.api.middleware import BodyGuard
+from app.api.middleware import BodyGuard, SecurityHeaders
 from app.api.pages import install_pages
 from app.api.routes import router
 from app.api.service import Services, _version
@@ -73,6 +73,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # (to 58 kB), level 6 would cost 9 ms for 54 kB.
     app.add_middleware(GZipMiddleware, minimum_size=2048, compresslevel=3)
     app.add_middleware(BodyGuard, max_bytes=settings.max_request_bytes)
+    app.add_middleware(SecurityHeaders, frame_ancestors=settings.frame_ancestors)
     logging.getLogger("app").setLevel(logging.INFO)
     return app
 

@@ -13,6 +13,7 @@ default and effect; it is generated from these fields
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Any, Literal
 
@@ -87,6 +88,9 @@ class Settings(SandboxSettings):
     resume_jobs: bool = Field(True, description="re-queue the unfinished items of interrupted jobs on start-up")
     host: str = Field("127.0.0.1", description="address `python -m app serve` binds to")
     port: int = Field(8000, ge=0, le=65535, description="port `python -m app serve` listens on")
+    frame_ancestors: str = Field(
+        "'none'", description="who may show the pages in a frame (CSP frame-ancestors): `'none'` (the "
+                              "default), or space-separated origins, e.g. an LMS's `https://canvas.example.edu`")
     trusted_proxies: str = Field(
         "", description="comma-separated addresses (or CIDR ranges) of reverse proxies whose X-Forwarded-For "
                         "and X-Forwarded-Proto `python -m app` believes; empty (the default): none, the "
@@ -123,6 +127,18 @@ class Settings(SandboxSettings):
         if u.get_backend_name() == "sqlite" and db and db != ":memory:" and not db.startswith("file:"):
             return Path(db).expanduser().resolve().parent
         return Path("data")
+
+    @field_validator("frame_ancestors")
+    @classmethod
+    def _sources(cls, v: str) -> str:
+        # it goes into a response header: only CSP source expressions, never ';' or a line break
+        parts = v.split()
+        ok = parts and all(p in ("'none'", "'self'") or re.fullmatch(r"https?://[A-Za-z0-9.*-]+(:[0-9]{1,5})?", p)
+                           for p in parts)
+        if not ok or ("'none'" in parts and len(parts) > 1):
+            raise ValueError("frame_ancestors must be 'none', 'self' or space-separated origins such as "
+                             "https://lms.example.edu")
+        return " ".join(parts)
 
     @field_validator("database_url")
     @classmethod

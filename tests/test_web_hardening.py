@@ -94,3 +94,30 @@ def test_sign_in_links_keep_the_access_code_out_of_the_url_the_server_sees(tmp_p
         s = r.json()["students"][0]
         path, _, fragment = s["signin_link"].partition("#")
         assert path == "/signin" and fragment == f"student=s1&code={s['code']}", s["signin_link"]
+
+
+def test_pages_carry_a_csp_without_inline_scripts_and_every_answer_nosniff(tmp_path):
+    with client_for(settings_for(tmp_path)) as client:
+        for path in ("/", "/playground", "/exercises/exercise_10_10", "/signin", "/instructor"):
+            r = client.get(path)
+            assert r.status_code == 200 and r.headers["content-type"].startswith("text/html"), path
+            csp = r.headers["content-security-policy"]
+            directives = dict(d.strip().split(" ", 1) for d in csp.split(";"))
+            assert directives["script-src"] == "'self'", csp  # no 'unsafe-inline', no 'unsafe-eval'
+            assert directives["frame-ancestors"] == "'none'" and directives["object-src"] == "'none'", csp
+            assert r.headers["x-content-type-options"] == "nosniff"
+        for path in ("/api/health", "/static/js/api.js"):
+            r = client.get(path)
+            assert r.headers["x-content-type-options"] == "nosniff", path
+            assert "content-security-policy" not in r.headers, path  # not a page
+
+
+def test_frame_ancestors_takes_origins_and_refuses_header_injection(tmp_path):
+    from app.settings import Settings
+
+    with client_for(settings_for(tmp_path, frame_ancestors="https://canvas.example.edu 'self'")) as client:
+        csp = client.get("/").headers["content-security-policy"]
+        assert csp.endswith("frame-ancestors https://canvas.example.edu 'self'"), csp
+    for bad in ("'none'; script-src *", "https://x.edu\r\nSet-Cookie: a=b", "*", ""):
+        with pytest.raises(ValueError, match="frame_ancestors"):
+            Settings(frame_ancestors=bad)

@@ -17,7 +17,7 @@ from typing import Any
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-__all__ = ["BodyGuard", "find_non_finite", "MAX_DEPTH"]
+__all__ = ["BodyGuard", "SecurityHeaders", "find_non_finite", "MAX_DEPTH", "content_security_policy"]
 
 #: Deepest nesting of arrays/objects accepted in a body.
 MAX_DEPTH = 64
@@ -138,3 +138,48 @@ class BodyGuard:
             return await receive()
 
         await self.app(scope, replay, send)
+
+
+#: Pages that carry their own inline start-up script (Swagger UI, ReDoc from fastapi-offline) or are a
+#: download meant to be opened from disk (the exported animation): no page CSP for them.
+_NO_PAGE_CSP = ("/docs", "/redoc", "/api/viz/export")
+
+
+def content_security_policy(frame_ancestors: str = "'none'") -> str:
+    """The pages' policy: scripts only from this server (no inline script, no eval), styles from here and
+    inline style attributes (the pages set sizes and colours on elements), images also as data:/blob: URLs
+    (plot and 3-D exports), requests only to this server; framing only by ``frame_ancestors``."""
+    return "; ".join([
+        "default-src 'self'", "script-src 'self'", "style-src 'self' 'unsafe-inline'",
+        "img-src 'self' data: blob:", "font-src 'self' data:", "connect-src 'self'", "worker-src 'self' blob:",
+        "object-src 'none'", "base-uri 'self'", "form-action 'self'", f"frame-ancestors {frame_ancestors}"])
+
+
+class SecurityHeaders:
+    """ASGI middleware: ``X-Content-Type-Options: nosniff`` and a referrer policy on every answer, and the
+    Content-Security-Policy of :func:`content_security_policy` on the HTML pages."""
+
+    def __init__(self, app: ASGIApp, frame_ancestors: str = "'none'"):
+        self.app = app
+        self.csp = content_security_policy(frame_ancestors).encode()
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        path = scope.get("path", "")
+        page_csp = not path.startswith(_NO_PAGE_CSP)
+
+        async def send_with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = list(message.get("headers", []))
+                names = {k.lower() for k, _ in headers}
+                extra = [(b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"same-origin")]
+                ctype = next((v for k, v in headers if k.lower() == b"content-type"), b"")
+                if page_csp and ctype.startswith(b"text/html"):
+                    extra.append((b"content-security-policy", self.csp))
+                headers += [(k, v) for k, v in extra if k not in names]
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)

@@ -33,6 +33,28 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-
 INSTRUCTOR_TOKEN = "browser-test-" + secrets.token_hex(16)
 
 
+def wait_js(page: object, expression: str, arg: object = None, timeout: float = 30_000,
+            poll_ms: float = 50) -> object:
+    """Wait until the JavaScript ``expression`` (or function of ``arg``) is truthy; its value.
+
+    Instead of Playwright's ``wait_for_function``, whose predicate runs through eval inside the page and
+    so is refused by the pages' Content-Security-Policy (no 'unsafe-eval'): this polls with
+    ``page.evaluate``, which DevTools runs outside the page's policy."""
+    deadline = time.monotonic() + timeout / 1000.0
+    error = None
+    while True:
+        try:
+            value = page.evaluate(expression) if arg is None else page.evaluate(expression, arg)
+        except Exception as exc:  # noqa: BLE001 - e.g. an object the page has not made yet
+            value, error = None, exc
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{expression!r} did not become true within {timeout:g} ms"
+                               + (f" (last error: {error})" if error else ""))
+        page.wait_for_timeout(poll_ms)  # a polling interval on state, not a fixed wait for it
+
+
 def painted(page: object) -> None:
     """Wait until the browser has drawn two more frames (what was just changed is on screen): for
     screenshots after a seek or a resize, instead of a fixed sleep."""

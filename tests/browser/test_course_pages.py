@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from browser_support import wait_js
+
 REPO = Path(__file__).resolve().parents[2]
 EXERCISE = "exercise_10_10"
 SOLUTION = (REPO / "solutions" / f"{EXERCISE}.py").read_text()
@@ -63,7 +65,7 @@ def _grade(page, button: str) -> None:
     before = int(page.evaluate("Number(document.body.dataset.graded || 0)"))
     page.click(button)
     # while grading: the buttons are disabled and a spinner with the elapsed time shows
-    page.wait_for_function(f"Number(document.body.dataset.graded || 0) > {before}", timeout=GRADE_TIMEOUT_MS)
+    wait_js(page, f"Number(document.body.dataset.graded || 0) > {before}", timeout=GRADE_TIMEOUT_MS)
 
 
 def test_exercise_page_usable_and_accessible(page, server, artifacts):
@@ -97,7 +99,7 @@ def test_exercise_page_usable_and_accessible(page, server, artifacts):
     page.keyboard.press("Tab")
     assert page.evaluate("document.activeElement.id") == "run-checks"
     # the code is kept in the browser (saved shortly after the last edit): a reload restores it
-    page.wait_for_function(f"localStorage.getItem('lab.code.{EXERCISE}') === 'def f():\\nreturn 1\\n'")
+    wait_js(page, f"localStorage.getItem('lab.code.{EXERCISE}') === 'def f():\\nreturn 1\\n'")
     page.reload()
     page.wait_for_selector("body[data-ready='1']")
     assert page.input_value("#code") == "def f():\nreturn 1\n"
@@ -140,7 +142,7 @@ def test_student_submits_reference_solution_full_marks(page, server, students, a
     # the hidden check is counted, its details are not shown
     assert "Hidden checks: 1 of 1 passed" in page.inner_text("#report .hidden-summary")
     # the simulated-response check has a plot of the student's error against the expected one
-    page.wait_for_function("[...document.querySelectorAll('#report .check-plot .gd')].some(g => g.data && g.data.length >= 2)",
+    wait_js(page, "[...document.querySelectorAll('#report .check-plot .gd')].some(g => g.data && g.data.length >= 2)",
                            timeout=30_000)
     # the submission is listed
     page.wait_for_selector("#subs table.subs tbody tr")
@@ -189,7 +191,7 @@ def test_example_opens_guided_demo_in_playground(page, server, artifacts):
     assert href.startswith("/playground#s=")
     page.screenshot(path=str(artifacts / "example-1280.png"), full_page=True)
     page.click("#open-playground")
-    page.wait_for_function("document.body.dataset.ready === '1' && window.lab && window.lab.view", timeout=30_000)
+    wait_js(page, "document.body.dataset.ready === '1' && window.lab && window.lab.view", timeout=30_000)
     scenario = page.evaluate("window.lab.buildScenario()")
     assert scenario["model"]["name"] == page.evaluate("document.getElementById('model-name').value")
     assert not page.console_errors, page.console_errors
@@ -231,7 +233,7 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
     t0 = time.monotonic()
     page.click("#batch-btn")
     page.wait_for_selector("#batch-progress:not([hidden])", timeout=30_000)
-    page.wait_for_function("document.body.dataset.batchStatus", timeout=GRADE_TIMEOUT_MS)
+    wait_js(page, "document.body.dataset.batchStatus", timeout=GRADE_TIMEOUT_MS)
     assert page.evaluate("document.body.dataset.batchStatus") == "done"
     assert page.evaluate("[document.getElementById('batch-bar').value, document.getElementById('batch-bar').max]") == [2, 2]
     results = page.inner_text("#batch-results")
@@ -239,7 +241,7 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
     print(f"batch of 2 graded in the browser in {time.monotonic() - t0:.1f} s")
 
     # the gradebook lists the batch's scores; the CSV downloads
-    page.wait_for_function("document.querySelector('#grades table') && document.querySelector('#grades').innerText.includes('b201')")
+    wait_js(page, "document.querySelector('#grades table') && document.querySelector('#grades').innerText.includes('b201')")
     with page.expect_download() as dl:
         page.click("#grades-csv")
     csv_path = artifacts / "gradebook.csv"
@@ -266,7 +268,7 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
     page.fill("#a-per_day", "0.1")
     page.click("#assign-btn")
     page.wait_for_selector("[data-assignment='hw1']")
-    page.wait_for_function("document.querySelector('#grades table thead').innerText.includes('hw1:score')")
+    wait_js(page, "document.querySelector('#grades table thead').innerText.includes('hw1:score')")
     with page.expect_download() as dl:
         page.click("[data-assignment='hw1'] a:has-text('gradebook CSV')")
     hw1 = list(csv.reader(io.StringIO(Path(dl.value.path()).read_text())))
@@ -288,7 +290,7 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
     assert "wrong sign" in page.inner_text("#student-subs .report")
     # the full report (the instructor sees the hidden check too) with the response plots drawn
     assert page.locator("#student-subs .check").count() == 4
-    page.wait_for_function("[...document.querySelectorAll('#student-subs .check-plot .gd')].every(g => g.data && g.data.length >= 2)",
+    wait_js(page, "[...document.querySelectorAll('#student-subs .check-plot .gd')].every(g => g.data && g.data.length >= 2)",
                            timeout=30_000)
     href = page.get_attribute("#student-subs a:has-text('Gradescope JSON')", "href")
     gs = page.evaluate("async (u) => (await fetch(u)).json()", href)
@@ -296,7 +298,7 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
     page.screenshot(path=str(artifacts / "instructor-1280.png"), full_page=True)
     page.set_viewport_size({"width": 800, "height": 900})
     # plotly follows the window's size (debounced): wait for the page to fit, on state
-    page.wait_for_function("document.documentElement.scrollWidth <= 800", timeout=10_000)
+    wait_js(page, "document.documentElement.scrollWidth <= 800", timeout=10_000)
     page.screenshot(path=str(artifacts / "instructor-800.png"), full_page=True)
     # Chromium logs the answers to the wrong token (401) and to the bad late penalty (422) itself
     unexpected = [e for e in page.console_errors if "status of 401" not in e and "status of 422" not in e]
@@ -344,7 +346,7 @@ def test_sign_in_form_reports_a_wrong_code_next_to_the_field(page, server, stude
     # the highlighted copy follows the textarea when a long file scrolls
     page.fill("#code", "\n".join(f"x{i} = {i}" for i in range(200)))
     page.evaluate("document.getElementById('code').scrollTop = 1500")
-    page.wait_for_function("document.querySelector('#editor .gutter').scrollTop === "
+    wait_js(page, "document.querySelector('#editor .gutter').scrollTop === "
                            "document.getElementById('code').scrollTop", timeout=10_000)
     tops = page.evaluate("[document.getElementById('code').scrollTop, document.querySelector('#editor pre.hl').scrollTop,"
                          " document.querySelector('#editor .gutter').scrollTop]")

@@ -12,6 +12,8 @@ from urllib.parse import urlsplit
 
 import pytest
 
+from browser_support import wait_js
+
 REPO = Path(__file__).resolve().parents[2]
 EXERCISE = "exercise_10_10"
 SOLUTION = (REPO / "solutions" / f"{EXERCISE}.py").read_text()
@@ -51,13 +53,13 @@ def _home(page, server: str) -> None:
 
 def _playground(page, server: str) -> None:
     page.goto(f"{server}/playground#preset=programming_exercise")
-    page.wait_for_function("document.body.dataset.ready === '1' && window.lab && window.lab.view", timeout=30_000)
+    wait_js(page, "document.body.dataset.ready === '1' && window.lab && window.lab.view", timeout=30_000)
     assert page.evaluate("typeof window.Plotly.react === 'function' && typeof window.MeshCat.Viewer === 'function'")
-    page.wait_for_function("window.lab.view.viewer.scene_tree.find(['lab','robot']).children['link1'] !== undefined",
+    wait_js(page, "window.lab.view.viewer.scene_tree.find(['lab','robot']).children['link1'] !== undefined",
                            timeout=30_000)
     assert page.locator("canvas").count() >= 1  # meshcat's WebGL view
     page.click("#run")
-    page.wait_for_function("Number(document.body.dataset.runs || 0) >= 1", timeout=SLOW_MS)
+    wait_js(page, "Number(document.body.dataset.runs || 0) >= 1", timeout=SLOW_MS)
     assert page.evaluate("document.getElementById('plot-error').data.length") > 0
 
 
@@ -66,9 +68,9 @@ def _exercise(page, server: str) -> None:
     page.wait_for_selector("body[data-ready='1']", timeout=30_000)
     page.fill("#code", SOLUTION)
     page.click("#run-checks")
-    page.wait_for_function("Number(document.body.dataset.graded || 0) > 0", timeout=SLOW_MS)
+    wait_js(page, "Number(document.body.dataset.graded || 0) > 0", timeout=SLOW_MS)
     # the report's plots need plotly, which this page loads on demand
-    page.wait_for_function("[...document.querySelectorAll('#report .check-plot .gd')].some(g => g.data && g.data.length)",
+    wait_js(page, "[...document.querySelectorAll('#report .check-plot .gd')].some(g => g.data && g.data.length)",
                            timeout=30_000)
     assert page.evaluate("typeof window.Plotly.react === 'function'")
 
@@ -85,7 +87,7 @@ def _instructor(page, server: str, token: str) -> None:
     page.fill("#token", token)
     page.click("#login-btn")
     page.wait_for_selector("body[data-instructor='1']", timeout=30_000)
-    page.wait_for_function("window.Plotly && typeof window.Plotly.react === 'function'", timeout=30_000)
+    wait_js(page, "window.Plotly && typeof window.Plotly.react === 'function'", timeout=30_000)
 
 
 def _docs(page, server: str) -> None:
@@ -97,8 +99,8 @@ def _docs(page, server: str) -> None:
 
 def _redoc(page, server: str) -> None:
     page.goto(f"{server}/redoc")
-    page.wait_for_function("document.body.innerText.includes('/api/simulations')", timeout=30_000)
-    page.wait_for_function("document.body.innerText.includes('API docs by Redocly')", timeout=30_000)  # the sidebar
+    wait_js(page, "document.body.innerText.includes('/api/simulations')", timeout=30_000)
+    wait_js(page, "document.body.innerText.includes('API docs by Redocly')", timeout=30_000)  # the sidebar
     assert page.evaluate("typeof window.Redoc === 'object'")
 
 
@@ -119,12 +121,34 @@ def test_page_works_with_no_internet(page, server, instructor_token, name: str) 
     assert not page.console_errors, page.console_errors
 
 
-def test_the_guard_catches_a_request_to_another_host(page, server) -> None:
-    # the test above is only worth something if an outside request would be seen
+_OUTSIDE_FETCH = "fetch('https://cdn.example.org/lib.js').catch(() => null)"
+_OUTSIDE_SCRIPT = ("new Promise(r => { const s = document.createElement('script'); s.src = "
+                   "'http://203.0.113.7/x.js'; s.onerror = r; document.head.append(s); })")
+
+
+def test_the_guard_catches_a_request_to_another_host(browser, server) -> None:
+    # the test above is only worth something if an outside request would be seen: with the pages'
+    # Content-Security-Policy bypassed (it would stop these before the network), the guard sees both
+    ctx = browser.new_context(bypass_csp=True)
+    try:
+        page = ctx.new_page()
+        guard = Guard(page, server)
+        page.goto(f"{server}/signin")
+        page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+        page.evaluate(_OUTSIDE_FETCH)
+        page.evaluate(_OUTSIDE_SCRIPT)
+        assert guard.outside == ["https://cdn.example.org/lib.js", "http://203.0.113.7/x.js"]
+    finally:
+        ctx.close()
+
+
+def test_the_pages_policy_stops_outside_requests_before_the_network(page, server) -> None:
+    # a second line: under the CSP, script injected into a page cannot even ask another host
     guard = Guard(page, server)
     page.goto(f"{server}/signin")
     page.wait_for_selector("body[data-ready='1']", timeout=30_000)
-    page.evaluate("fetch('https://cdn.example.org/lib.js').catch(() => null)")
-    page.evaluate("new Promise(r => { const s = document.createElement('script'); s.src = "
-                  "'http://203.0.113.7/x.js'; s.onerror = r; document.head.append(s); })")
-    assert guard.outside == ["https://cdn.example.org/lib.js", "http://203.0.113.7/x.js"]
+    page.evaluate(_OUTSIDE_FETCH)
+    page.evaluate(_OUTSIDE_SCRIPT)
+    assert guard.outside == []
+    refused = [e for e in page.console_errors if "Content Security Policy" in e]
+    assert len(refused) >= 2, page.console_errors

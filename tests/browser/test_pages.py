@@ -10,7 +10,7 @@ import json
 
 import pytest
 
-from browser_support import painted
+from browser_support import painted, wait_js
 
 #: Generous: a run of the programming exercise takes ~1-5 s on 2 busy cores; the 3-D animation ~1 s more.
 RUN_TIMEOUT_MS = 90_000
@@ -20,12 +20,12 @@ def _run(page, count: int) -> None:
     page.click("#run")
     # while it runs: the button is disabled and a spinner shows (the page itself stays responsive)
     assert page.evaluate("document.getElementById('run').disabled || Number(document.body.dataset.runs || 0) >= %d" % count)
-    page.wait_for_function(f"Number(document.body.dataset.runs || 0) >= {count}", timeout=RUN_TIMEOUT_MS)
+    wait_js(page, f"Number(document.body.dataset.runs || 0) >= {count}", timeout=RUN_TIMEOUT_MS)
 
 
 def _open_playground(page, url: str) -> None:
     page.goto(url)
-    page.wait_for_function("document.body.dataset.ready === '1' && window.lab && window.lab.view", timeout=30_000)
+    wait_js(page, "document.body.dataset.ready === '1' && window.lab && window.lab.view", timeout=30_000)
 
 
 def test_home_page_lists_sections(page, server, artifacts):
@@ -74,7 +74,7 @@ def test_every_control_has_a_label(page, server):
 def test_playground_run_compare_share(page, server, artifacts, browser):
     _open_playground(page, f"{server}/playground#preset=programming_exercise")
     # before a run the plant is drawn from /api/viz/scene
-    page.wait_for_function("window.lab.view.viewer.scene_tree.find(['lab','robot']).children['link1'] !== undefined")
+    wait_js(page, "window.lab.view.viewer.scene_tree.find(['lab','robot']).children['link1'] !== undefined")
     _run(page, 1)
     tree = page.evaluate("""() => {
         const t = window.lab.view.viewer.scene_tree;
@@ -86,7 +86,7 @@ def test_playground_run_compare_share(page, server, artifacts, browser):
     assert tree["paths"] == ["actual", "desired"]
     # the animation plays: its time advances
     t1 = page.evaluate("window.lab.view.time")
-    page.wait_for_function("t => window.lab.view.time > t", arg=t1, timeout=10_000)
+    wait_js(page, "t => window.lab.view.time > t", arg=t1, timeout=10_000)
     # the error plot has the three joint errors and the ideal response, with data
     traces = page.evaluate("document.getElementById('plot-error').data.map(d => [d.name, d.x.length])")
     assert len(traces) >= 6 and all(n > 100 for _, n in traces), traces
@@ -173,10 +173,10 @@ def test_playground_adaptive_estimates_cursor_and_damping_map(page, server, arti
     assert abs(m2[0] - 2.0) < 1e-6 and abs(m2[-1] - 2.0) > 0.05, (m2[0], m2[-1])
     # the linked time cursor follows the 3-D view
     page.evaluate("window.lab.view.seek(1.25)")
-    page.wait_for_function("""(() => { const s = document.getElementById('plot-error').layout.shapes;
+    wait_js(page, """(() => { const s = document.getElementById('plot-error').layout.shapes;
         return s && s.length === 1 && Math.abs(s[0].x0 - 1.25) < 0.02; })()""", timeout=10_000)
     # the damping map: computed torque keeps zeta = 1 everywhere (eq. 10.18)
-    page.wait_for_function("document.body.dataset.damping === '1'", timeout=30_000)
+    wait_js(page, "document.body.dataset.damping === '1'", timeout=30_000)
     z = page.evaluate("document.getElementById('plot-damping').data[0].z.flat()")
     assert len(z) == 21 * 21 and min(z) > 0.999 and max(z) < 1.001
     # PID with the same gains: fixed torque gains, the damping moves with M(q) (eq. 10.19)
@@ -185,7 +185,7 @@ def test_playground_adaptive_estimates_cursor_and_damping_map(page, server, arti
     page.fill("[data-path='controller.params.kv']", "20")
     page.evaluate("document.body.dataset.damping = ''")
     page.click("#damping-run")
-    page.wait_for_function("document.body.dataset.damping === '1'", timeout=30_000)
+    wait_js(page, "document.body.dataset.damping === '1'", timeout=30_000)
     z = page.evaluate("document.getElementById('plot-damping').data[0].z.flat()")
     assert max(z) - min(z) > 0.05, (min(z), max(z))
     page.screenshot(path=str(artifacts / "playground-adaptive-damping-1280.png"), full_page=True)
