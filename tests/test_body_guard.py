@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -36,7 +37,9 @@ async def _call(headers: list[tuple[bytes, bytes]], body: bytes) -> tuple[int, d
 
 
 def run(headers, body):
-    return asyncio.run(_call(headers, body))
+    # a thread of its own: the browser tests' Playwright may have left an event loop in this one
+    with ThreadPoolExecutor(1) as pool:
+        return pool.submit(asyncio.run, _call(headers, body)).result()
 
 
 NAN = b'{"duration": NaN}'
