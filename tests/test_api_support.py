@@ -7,6 +7,7 @@ import copy
 import json
 import os
 import socket
+import subprocess
 import threading
 import time
 import warnings
@@ -158,3 +159,47 @@ def fresh_schema(url: str, prefix: str = "lab_test") -> Iterator[str]:
         with engine.begin() as conn:
             conn.execute(sqlalchemy.text(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE'))
         engine.dispose()
+
+
+def clean_env(**extra: str) -> dict[str, str]:
+    """This process's environment without any LAB_* setting, plus ``extra``: for a child ``python -m app``."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LAB_")}
+    env.update(extra)
+    return env
+
+
+def path_without_bwrap(bindir: Path) -> str:
+    """A PATH (``bindir``, made here) with what the sandbox's rlimits level may use, but no bubblewrap."""
+    import shutil
+
+    bindir.mkdir(parents=True, exist_ok=True)
+    for tool in ("prlimit", "kill"):
+        found = shutil.which(tool)
+        if found and not (bindir / tool).exists():
+            os.symlink(found, bindir / tool)
+    return str(bindir)
+
+
+def wait_for_server(proc: "subprocess.Popen", url: str, timeout: float = 120.0) -> None:
+    """Poll ``url``/api/health until the child server answers (any status); fail if it exits first."""
+    import httpx
+
+    deadline = time.monotonic() + timeout
+    while True:
+        assert proc.poll() is None, (proc.stderr.read()[-2000:] if proc.stderr else "the server exited")
+        try:
+            httpx.get(f"{url}/api/health", timeout=5)
+            return
+        except httpx.TransportError:
+            assert time.monotonic() < deadline, "the server did not start"
+            time.sleep(0.1)
+
+
+def stop_process(proc: "subprocess.Popen") -> None:
+    """SIGTERM, then SIGKILL after 30 s."""
+    proc.terminate()
+    try:
+        proc.wait(30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(10)

@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 
-from test_api_support import ROOT, free_port
+from test_api_support import ROOT, clean_env, free_port
 
 EX = "exercise_10_10"
 
 
 def _env(tmp_path, **extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("LAB_")}
-    env.update(LAB_DATABASE_URL=f"sqlite:///{tmp_path}/lab.db", LAB_DATA_DIR=str(tmp_path), **extra)
-    return env
+    return clean_env(LAB_DATABASE_URL=f"sqlite:///{tmp_path}/lab.db", LAB_DATA_DIR=str(tmp_path), **extra)
 
 
 def test_grade_batch_on_celery_with_the_broker_down_says_so_and_exits_3(tmp_path):

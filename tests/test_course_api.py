@@ -89,8 +89,8 @@ class Course:
         self.clock = Clock(T0)
         self.svc.clock = self.clock
         self.svc.grader = fake_grader
-        self.svc.pair_limiter._failures.clear()
-        self.svc.client_limiter._failures.clear()
+        self.svc.pair_limiter.clear()
+        self.svc.client_limiter.clear()
         self.svc.id_delay.clear()
         self.token = (tmp / "instructor_token").read_text().strip()
         self.responses: list[str] = []  # every body a student or anonymous caller received

@@ -23,7 +23,7 @@ import app.sandbox.confinement as confinement
 import app.sandbox.runner as sandbox_runner
 from app.grading import GradingUnavailable, grade, grading_availability
 from app.sandbox import availability
-from test_api_support import ROOT, client_for, settings_for
+from test_api_support import ROOT, clean_env, client_for, path_without_bwrap, settings_for
 
 EX = "exercise_10_10"
 SOLUTION = (ROOT / "solutions" / f"{EX}.py").read_text()
@@ -53,14 +53,8 @@ def make_venv(where: Path) -> Path:
     return py
 
 
-def _env(**extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("LAB_")}
-    env.update(extra)
-    return env
-
-
 def _run(py: Path, *args: str, **env: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(py), *args], cwd=ROOT, env=_env(**env), capture_output=True, text=True, timeout=300)
+    return subprocess.run([str(py), *args], cwd=ROOT, env=clean_env(**env), capture_output=True, text=True, timeout=300)
 
 
 @pytest.fixture(scope="module")
@@ -110,20 +104,15 @@ def test_rlimits_level_names_the_directory_the_sandbox_uid_cannot_enter(venvs):
 @pytest.fixture
 def no_bwrap(monkeypatch, tmp_path):
     """bubblewrap not on PATH for this process (the machine-wide caches are reset before and after)."""
-    bindir = tmp_path / "bin"
-    bindir.mkdir()
-    for tool in ("prlimit", "kill"):  # what the rlimits level may use; everything but bwrap
-        found = shutil.which(tool)
-        if found:
-            os.symlink(found, bindir / tool)
-    monkeypatch.setenv("PATH", str(bindir))
+    bindir = path_without_bwrap(tmp_path / "bin")
+    monkeypatch.setenv("PATH", bindir)
     monkeypatch.delenv("LAB_SANDBOX_LEVEL", raising=False)
 
     def reset():
         confinement.host.cache_clear()
         sandbox_runner._probes.clear()
     reset()
-    yield str(bindir)
+    yield bindir
     monkeypatch.undo()
     reset()
 
@@ -175,7 +164,7 @@ def test_without_bubblewrap_the_grade_command_prints_one_line_and_no_score(tmp_p
     bindir = tmp_path / "bin"
     bindir.mkdir()
     r = subprocess.run([sys.executable, "-m", "app", "grade", EX, str(ROOT / "solutions" / f"{EX}.py")],
-                       cwd=ROOT, env=_env(PATH=str(bindir)), capture_output=True, text=True, timeout=120)
+                       cwd=ROOT, env=clean_env(PATH=str(bindir)), capture_output=True, text=True, timeout=120)
     assert r.returncode == 3, (r.returncode, r.stdout, r.stderr)
     assert r.stdout == ""  # no report, no score
     lines = r.stderr.strip().splitlines()
@@ -233,3 +222,14 @@ def test_first_start_message_is_short_points_to_instructor_and_keeps_the_token_o
         pass
     err = capfd.readouterr().err
     assert "a new credential" not in err and f"credential in {tmp_path}/instructor_token" in err, err
+
+
+def test_a_failed_probe_is_tried_again_so_installing_bubblewrap_needs_no_restart(no_bwrap, monkeypatch):
+    assert availability(refresh=True).available is False
+    monkeypatch.undo()  # bubblewrap "installed": PATH as before
+    confinement.host.cache_clear()
+    assert availability(refresh=True).available is False  # within REPROBE_AFTER_S: the cached answer
+    ok, why, when = sandbox_runner._probes["bubblewrap"]
+    sandbox_runner._probes["bubblewrap"] = (ok, why, when - sandbox_runner.REPROBE_AFTER_S - 1)
+    a = availability(refresh=True)
+    assert a.available is True and a.level == "bubblewrap", a

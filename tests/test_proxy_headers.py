@@ -7,42 +7,23 @@ per-address limit (3 failures here) shows which address the server took.
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
-import time
 
 import httpx
 
-from test_api_support import ROOT, free_port
+from test_api_support import ROOT, clean_env, free_port, stop_process, wait_for_server
 
 
 def _start(tmp_path, **extra: str) -> tuple[subprocess.Popen, str]:
     port = free_port()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("LAB_")}
-    env.update(LAB_DATA_DIR=str(tmp_path), LAB_DATABASE_URL=f"sqlite:///{tmp_path}/lab.db", LAB_WORKERS="1",
-               LAB_LOGIN_MAX_FAILURES_PER_CLIENT="3", LAB_LOGIN_MAX_FAILURES="100", **extra)
+    env = clean_env(LAB_DATA_DIR=str(tmp_path), LAB_DATABASE_URL=f"sqlite:///{tmp_path}/lab.db", LAB_WORKERS="1",
+                    LAB_LOGIN_MAX_FAILURES_PER_CLIENT="3", LAB_LOGIN_MAX_FAILURES="100", **extra)
     proc = subprocess.Popen([sys.executable, "-m", "app", "--port", str(port)], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 120
-    while True:
-        assert proc.poll() is None, proc.stderr.read()[-2000:]
-        try:
-            httpx.get(f"{url}/api/health", timeout=5)
-            return proc, url
-        except httpx.TransportError:
-            assert time.monotonic() < deadline, "the server did not start"
-            time.sleep(0.1)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(10)
+    wait_for_server(proc, url)
+    return proc, url
 
 
 def _login(url: str, forwarded_for: str) -> int:
@@ -56,7 +37,7 @@ def test_forwarded_for_is_ignored_by_default(tmp_path):
         assert [_login(url, f"10.9.9.{i}") for i in range(3)] == [401, 401, 401]
         assert _login(url, "10.9.9.99") == 429  # all from 127.0.0.1, whatever the header said
     finally:
-        _stop(proc)
+        stop_process(proc)
 
 
 def test_forwarded_for_is_believed_from_a_listed_proxy(tmp_path):
@@ -65,7 +46,7 @@ def test_forwarded_for_is_believed_from_a_listed_proxy(tmp_path):
         assert [_login(url, f"10.9.9.{i}") for i in range(4)] == [401] * 4  # four clients behind the proxy
         assert [_login(url, "10.9.9.50") for _ in range(4)] == [401, 401, 401, 429]
     finally:
-        _stop(proc)
+        stop_process(proc)
 
 
 def test_https_from_a_listed_proxy_makes_the_session_cookie_secure(tmp_path):
@@ -78,4 +59,4 @@ def test_https_from_a_listed_proxy_makes_the_session_cookie_secure(tmp_path):
         cookies = r.headers.get_list("set-cookie")
         assert cookies and all("secure" in c.lower() for c in cookies), cookies
     finally:
-        _stop(proc)
+        stop_process(proc)

@@ -94,13 +94,13 @@ def test_a_bad_value_names_the_setting_and_what_is_allowed(monkeypatch):
 
 
 def test_a_bad_setting_stops_every_command_with_one_line_naming_the_variable():
-    import os
     import subprocess
     import sys
 
-    env = {k: v for k, v in os.environ.items() if not k.startswith("LAB_")}
+    from test_api_support import clean_env
+
     r = subprocess.run([sys.executable, "-m", "app", "settings"], cwd=ROOT, capture_output=True, text=True,
-                       env={**env, "LAB_SANDBOX_LEVEL": "none"}, timeout=120)
+                       env=clean_env(LAB_SANDBOX_LEVEL="none"), timeout=120)
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.strip().splitlines() == [
         "LAB_SANDBOX_LEVEL: Input should be 'bubblewrap', 'auto' or 'rlimits' (docs/settings.md)"], r.stderr

@@ -13,13 +13,12 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
 
-from test_api_support import ROOT, free_port
+from test_api_support import ROOT, clean_env, free_port, stop_process, wait_for_server
 
 BWRAP = shutil.which("bwrap")
 needs_bwrap = pytest.mark.skipif(BWRAP is None and os.environ.get("CI") != "true",
@@ -27,9 +26,7 @@ needs_bwrap = pytest.mark.skipif(BWRAP is None and os.environ.get("CI") != "true
 
 
 def _env(data: Path, **extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("LAB_")}
-    env.update(LAB_DATA_DIR=str(data), LAB_DATABASE_URL=f"sqlite:///{data}/lab.db", LAB_WORKERS="1", **extra)
-    return env
+    return clean_env(LAB_DATA_DIR=str(data), LAB_DATABASE_URL=f"sqlite:///{data}/lab.db", LAB_WORKERS="1", **extra)
 
 
 def _serve(prefix: list[str], data: Path, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -86,15 +83,8 @@ def test_health_answers_503_while_the_disk_is_full_and_recovers(tmp_path):
             child = json.loads(f.read())["child-pid"]
         inside = Path(f"/proc/{child}/root") / str(data).lstrip("/")  # the server's view of its tmpfs
         url = f"http://127.0.0.1:{port}/api/health"
-        deadline = time.monotonic() + 120
-        while True:  # wait for the server to answer (state, not a fixed sleep)
-            assert proc.poll() is None, proc.stderr.read()[-2000:]
-            try:
-                r = httpx.get(url, timeout=5)
-                break
-            except httpx.TransportError:
-                assert time.monotonic() < deadline, "the server did not start"
-                time.sleep(0.1)
+        wait_for_server(proc, f"http://127.0.0.1:{port}")
+        r = httpx.get(url, timeout=30)
         assert r.status_code == 200 and r.json()["database"]["writable"] is True, r.text
 
         filler = inside / "filler"
@@ -116,12 +106,7 @@ def test_health_answers_503_while_the_disk_is_full_and_recovers(tmp_path):
         r = httpx.get(url, timeout=30)
         assert r.status_code == 200 and r.json()["database"]["writable"] is True, r.text
     finally:
-        proc.terminate()
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
+        stop_process(proc)
 
 
 def test_the_data_folder_and_database_are_private(tmp_path):

@@ -122,14 +122,11 @@ class FailureDelay:
         self._limiter.clock = value
 
     def retry_after(self, key: str) -> float:
-        with self._limiter._lock:
-            now = self.clock()
-            q = self._limiter._prune(key, now)
-            n = len(q)
-            if n < self.free or not q:
-                return 0.0
-            wait = min(2.0 ** (n - self.free), self.max_delay_s)
-            return max(0.0, q[-1] + wait - now)
+        times = self._limiter.recent(key)
+        if len(times) < self.free or not times:
+            return 0.0
+        wait = min(2.0 ** (len(times) - self.free), self.max_delay_s)
+        return max(0.0, times[-1] + wait - self.clock())
 
     def fail(self, key: str) -> None:
         self._limiter.fail(key)
@@ -138,7 +135,7 @@ class FailureDelay:
         self._limiter.reset(key)
 
     def clear(self) -> None:
-        self._limiter._failures.clear()
+        self._limiter.clear()
 
 
 class RateLimiter:
@@ -174,6 +171,11 @@ class RateLimiter:
                 return 0.0
             return max(0.0, q[0] + self.window_s - now)
 
+    def recent(self, key: str) -> list[float]:
+        """The times of ``key``'s failures still in the window, oldest first."""
+        with self._lock:
+            return list(self._prune(key, self.clock()))
+
     def fail(self, key: str) -> None:
         with self._lock:
             now = self.clock()
@@ -186,6 +188,11 @@ class RateLimiter:
     def reset(self, key: str) -> None:
         with self._lock:
             self._failures.pop(key, None)
+
+    def clear(self) -> None:
+        """Forget every failure."""
+        with self._lock:
+            self._failures.clear()
 
 
 @dataclass(frozen=True)

@@ -208,7 +208,8 @@ class CourseService:
         self.clock = clock
         self.grader: Grader = grader or _default_grader
         if availability is None:
-            availability = (grading_availability if grader is None else
+            # refresh: a failed probe is tried again after a minute (installing bubblewrap needs no restart)
+            availability = ((lambda: grading_availability(refresh=True)) if grader is None else
                             (lambda: {"available": True, "level": "injected", "required": "injected",
                                       "reason": "a grader given by the caller"}))
         self.availability = availability

@@ -3,7 +3,6 @@ says why, and the exercise page's Run answers with the server's 503 reason inste
 
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -11,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from browser_support import ARTIFACTS, _require_browser, run_server
+from test_api_support import path_without_bwrap
 
 EX = "exercise_10_10"
 
@@ -19,12 +19,8 @@ EX = "exercise_10_10"
 def server_without_bwrap():
     _require_browser()
     bindir = Path(tempfile.mkdtemp(prefix="lab-nobwrap-"))
-    for tool in ("prlimit", "kill"):
-        found = shutil.which(tool)
-        if found:
-            os.symlink(found, bindir / tool)
     try:
-        with run_server(PATH=str(bindir), LAB_SANDBOX_LEVEL="bubblewrap") as url:
+        with run_server(PATH=path_without_bwrap(bindir), LAB_SANDBOX_LEVEL="bubblewrap") as url:
             yield url
     finally:
         shutil.rmtree(bindir, ignore_errors=True)
