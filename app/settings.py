@@ -16,6 +16,7 @@ import os
 import re
 from pathlib import Path
 from typing import Any, Literal
+from urllib.parse import urlsplit
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -105,7 +106,19 @@ class Settings(SandboxSettings):
                                                    "per window, then 429 for that pair; beyond it, failures for a "
                                                    "student id from any address add a growing delay (at most 60 s)")
     login_max_failures_per_client: int = Field(20, ge=1, description="failed sign-ins per client address per window")
-    login_window_s: float = Field(900.0, gt=0, description="window of the sign-in rate limit [s]")
+    login_window_s: float = Field(900.0, gt=0, description="window of the sign-in rate limit [s] (with a Redis "
+                                                           "LAB_RATE_LIMIT_STORAGE: rounded up to whole seconds)")
+    rate_limit_storage: str = Field(
+        "memory://", repr=False,
+        description="where the sign-in limits count failures: `memory://` (each server process on its own: "
+                    "with several processes or hosts an attacker gets as many attempts per process) or a Redis "
+                    "URL, `redis://[:password@]host:port/db` (also `rediss://`, `redis+unix:///path`): every "
+                    "process and host using it shares the counts and delays. If that Redis cannot be reached, "
+                    "sign-in answers 503 (fails closed); nothing else depends on it")
+    rate_limit_key_prefix: str = Field(
+        "lab-signin", description="prefix of the sign-in limits' keys in that Redis (letters, digits, `.`, `_`, "
+                                  "`-`): servers of one course share it; another course on the same Redis needs "
+                                  "its own")
     grading_threads: int = Field(2, ge=1, le=64, description="submissions graded at the same time")
     grading_backend: Literal["local", "celery"] = Field(
         "local", description="where batch and regrade jobs run: the server's process pool, or Celery workers "
@@ -139,6 +152,47 @@ class Settings(SandboxSettings):
             raise ValueError("frame_ancestors must be 'none', 'self' or space-separated origins such as "
                              "https://lms.example.edu")
         return " ".join(parts)
+
+    @field_validator("rate_limit_storage")
+    @classmethod
+    def _limit_storage(cls, v: str) -> str:
+        # only the form (nothing connects here); the messages never repeat the URL, which may hold a password
+        v = v.strip()
+        allowed = ("memory:// (each process counts on its own) or a Redis URL such as redis://127.0.0.1:6379/1 "
+                   "(also rediss:// for TLS, redis+unix:///path/to/redis.sock)")
+        scheme, sep, rest = v.partition("://")
+        scheme = scheme.lower()
+        if not sep or scheme not in ("memory", "redis", "rediss", "redis+unix"):
+            got = f"scheme {scheme!r}" if sep else "no scheme://"
+            raise ValueError(f"LAB_RATE_LIMIT_STORAGE must be {allowed}; got {got}")
+        if scheme == "memory":
+            if rest:
+                raise ValueError("LAB_RATE_LIMIT_STORAGE=memory:// takes nothing after the scheme")
+            return "memory://"
+        u = urlsplit(v)
+        if scheme == "redis+unix":
+            if not u.path.strip("/"):
+                raise ValueError("LAB_RATE_LIMIT_STORAGE: redis+unix:// needs the socket's path, e.g. "
+                                 "redis+unix:///run/redis/redis.sock")
+            return v
+        try:
+            u.port
+        except ValueError:
+            raise ValueError("LAB_RATE_LIMIT_STORAGE: the port of the Redis URL is not a number from 0 to 65535"
+                             ) from None
+        if not u.hostname:
+            raise ValueError("LAB_RATE_LIMIT_STORAGE: the Redis URL needs a host, e.g. redis://127.0.0.1:6379/1")
+        if u.path.strip("/") and not u.path.strip("/").isdigit():
+            raise ValueError("LAB_RATE_LIMIT_STORAGE: the path of a Redis URL is the database number, e.g. "
+                             "redis://127.0.0.1:6379/1")
+        return v
+
+    @field_validator("rate_limit_key_prefix")
+    @classmethod
+    def _key_prefix(cls, v: str) -> str:
+        if not re.fullmatch(r"[A-Za-z0-9._-]{1,64}", v):
+            raise ValueError("LAB_RATE_LIMIT_KEY_PREFIX must be 1 to 64 letters, digits, '.', '_' or '-'")
+        return v
 
     @field_validator("database_url")
     @classmethod

@@ -9,16 +9,27 @@
 * Session cookies and API tokens are random 256-bit values; the database
   keeps only their SHA-256 digest, so a leaked database opens no session.
 * :class:`RateLimiter` counts failed sign-ins per key (student id, client
-  address) in a sliding window, in the server's memory (one server process;
-  several servers each keep their own count).
+  address) in a sliding window; :class:`FailureDelay` turns the failures of a
+  student id into a short, growing wait; both count in this process's memory.
+  :class:`LimitStorage` (``LAB_RATE_LIMIT_STORAGE``) picks the implementation:
+  ``memory://`` gives those two (each server process counts on its own);
+  ``redis://...`` gives :class:`SharedRateLimiter` and
+  :class:`SharedFailureDelay`, the same rules with the counts in Redis (the
+  :pypi:`limits` library's ``RedisStorage`` and moving-window strategy), so
+  every process and host using that Redis shares them. When that Redis cannot
+  be reached they raise :class:`RateLimitUnavailable`: sign-in fails closed
+  (503), it never goes on unlimited.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import hmac
 import io
+import logging
+import math
 import os
 import re
 import secrets
@@ -27,10 +38,14 @@ import time
 from collections import defaultdict, deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, Iterator
+from urllib.parse import urlsplit
 
 __all__ = ["FailureDelay", "hash_code", "verify_code", "new_access_code", "new_token", "token_digest", "instructor_token",
-           "RateLimiter", "RosterEntry", "RosterError", "parse_roster", "STUDENT_ID"]
+           "RateLimiter", "SharedRateLimiter", "SharedFailureDelay", "LimitStorage", "RateLimitUnavailable",
+           "RosterEntry", "RosterError", "parse_roster", "STUDENT_ID"]
+
+log = logging.getLogger("app.course")
 
 #: Allowed student ids (they appear in URLs and file names of batch uploads).
 STUDENT_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._@-]{0,63}$")
@@ -125,7 +140,7 @@ class FailureDelay:
         times = self._limiter.recent(key)
         if len(times) < self.free or not times:
             return 0.0
-        wait = min(2.0 ** (len(times) - self.free), self.max_delay_s)
+        wait = _delay(len(times) - self.free, self.max_delay_s)
         return max(0.0, times[-1] + wait - self.clock())
 
     def fail(self, key: str) -> None:
@@ -194,6 +209,203 @@ class RateLimiter:
         with self._lock:
             self._failures.clear()
 
+
+
+def _delay(excess: int, max_delay_s: float) -> float:
+    """``min(2 ** excess, max_delay_s)`` (without overflowing however many failures there are)."""
+    return min(2.0 ** min(excess, 64), max_delay_s)
+
+
+class RateLimitUnavailable(RuntimeError):
+    """The shared storage of the sign-in limits (LAB_RATE_LIMIT_STORAGE) failed: sign-in is to be refused (503).
+
+    The message is for the client (it names no host, address or password); the cause is logged.
+    """
+
+
+#: When the last "storage failed" warning was logged (at most one a minute: a down Redis must not flood the log).
+_last_warning = [-math.inf]
+
+
+@contextlib.contextmanager
+def _storage_errors() -> Iterator[None]:
+    """Turn an error of the shared storage into :class:`RateLimitUnavailable` (and a throttled warning)."""
+    from limits.errors import StorageError
+
+    try:
+        yield
+    except (StorageError, OSError) as exc:
+        cause = getattr(exc, "storage_error", exc)
+        now = time.monotonic()
+        if now - _last_warning[0] >= 60.0:
+            _last_warning[0] = now
+            log.warning("sign-in refused with 503: the storage of the sign-in limits (LAB_RATE_LIMIT_STORAGE) "
+                        "failed: %s: %s", type(cause).__name__, cause)
+        raise RateLimitUnavailable(
+            "sign-in is unavailable: the server cannot reach the shared storage of its sign-in limits "
+            "(LAB_RATE_LIMIT_STORAGE); no attempt is checked until it is back; try again later") from exc
+
+
+def _whole_seconds(window_s: float) -> int:
+    # limits' windows are whole seconds (the Redis keys expire after them)
+    return max(1, math.ceil(window_s))
+
+
+def _digest(key: str) -> str:
+    # The shared storage keeps digests, not student ids or client addresses (and short keys, whatever the id).
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+class SharedRateLimiter:
+    """:class:`RateLimiter`'s rule (at most ``limit`` failures per key in any ``window_s``), counted in a
+    :pypi:`limits` storage that several processes share.
+
+    The failures are the entries of limits' moving window (:class:`limits.strategies.MovingWindowRateLimiter`:
+    one Redis list per key, changed by atomic Lua scripts). Times are each process's ``time.time()`` (hosts
+    sharing a Redis need synchronised clocks, e.g. NTP); the window is rounded up to whole seconds.
+    Every method raises :class:`RateLimitUnavailable` when the storage fails.
+
+    Parameters
+    ----------
+    limit, window_s
+        Failures allowed, and the window they are counted in.
+    storage
+        A limits storage with moving-window support (``RedisStorage``; ``MemoryStorage`` in tests). Its
+        ``reset()`` is :meth:`clear`, so give each limiter a storage (key prefix) of its own.
+    """
+
+    def __init__(self, limit: int, window_s: float, storage: Any):
+        from limits import RateLimitItemPerSecond
+        from limits.strategies import MovingWindowRateLimiter
+
+        self.limit, self.window_s, self.storage = limit, _whole_seconds(window_s), storage
+        self._item = RateLimitItemPerSecond(limit, self.window_s, namespace="fail")
+        self._strategy = MovingWindowRateLimiter(storage)
+
+    @property
+    def clock(self) -> Callable[[], float]:
+        """The time the storage's entries are stamped with (limits uses ``time.time``; not replaceable)."""
+        return time.time
+
+    def retry_after(self, key: str) -> float:
+        """0 if ``key`` may try now, else the seconds until it may."""
+        with _storage_errors():
+            stats = self._strategy.get_window_stats(self._item, _digest(key))
+        if stats.remaining > 0:
+            return 0.0
+        return max(0.0, stats.reset_time - time.time())  # reset_time: the oldest failure kept + the window
+
+    def fail(self, key: str) -> None:
+        with _storage_errors():
+            # not recorded only when the window is full already (then retry_after is > 0 anyway)
+            self._strategy.hit(self._item, _digest(key))
+
+    def reset(self, key: str) -> None:
+        with _storage_errors():
+            self._strategy.clear(self._item, _digest(key))
+
+    def clear(self) -> None:
+        """Forget every failure of this limiter (every process's: the keys under the storage's prefix)."""
+        with _storage_errors():
+            self.storage.reset()
+
+
+class SharedFailureDelay:
+    """:class:`FailureDelay`'s rule (after ``free`` failures in the window, wait ``min(2 ** (n - free),
+    max_delay_s)`` after the last one) with the failures in a shared :pypi:`limits` storage.
+
+    Two moving windows per key: one holds the failure times (``n``), the other only the newest one. An
+    attempt is checked against both, so a student id's failures on any process slow it down on all.
+    Raises :class:`RateLimitUnavailable` when the storage fails.
+    """
+
+    #: Failures kept per key and window: far more than the delays let through in a window.
+    CAP = 1_000_000
+
+    def __init__(self, free: int, window_s: float, storage: Any, max_delay_s: float = 60.0):
+        from limits import RateLimitItemPerSecond
+        from limits.strategies import MovingWindowRateLimiter
+
+        self.free, self.max_delay_s, self.window_s, self.storage = free, max_delay_s, _whole_seconds(window_s), storage
+        self._failures = RateLimitItemPerSecond(self.CAP, self.window_s, namespace="fail")
+        self._newest = RateLimitItemPerSecond(1, self.window_s, namespace="last")
+        self._strategy = MovingWindowRateLimiter(storage)
+
+    @property
+    def clock(self) -> Callable[[], float]:
+        """The time the storage's entries are stamped with (limits uses ``time.time``; not replaceable)."""
+        return time.time
+
+    def retry_after(self, key: str) -> float:
+        k = _digest(key)
+        with _storage_errors():
+            n = self.CAP - self._strategy.get_window_stats(self._failures, k).remaining
+            if n < self.free or n == 0:
+                return 0.0
+            newest = self._strategy.get_window_stats(self._newest, k)
+        now = time.time()
+        # missing only for the instant another process replaces it (fail() below): count that failure as now
+        last = newest.reset_time - self.window_s if newest.remaining == 0 else now
+        return max(0.0, last + _delay(n - self.free, self.max_delay_s) - now)
+
+    def fail(self, key: str) -> None:
+        k = _digest(key)
+        with _storage_errors():
+            self._strategy.hit(self._failures, k)
+            self._strategy.clear(self._newest, k)
+            self._strategy.hit(self._newest, k)
+
+    def reset(self, key: str) -> None:
+        k = _digest(key)
+        with _storage_errors():
+            self._strategy.clear(self._failures, k)
+            self._strategy.clear(self._newest, k)
+
+    def clear(self) -> None:
+        """Forget every failure of this delay (every process's: the keys under the storage's prefix)."""
+        with _storage_errors():
+            self.storage.reset()
+
+
+class LimitStorage:
+    """Where the sign-in limits count: ``LAB_RATE_LIMIT_STORAGE`` (``memory://`` or a Redis URL).
+
+    :meth:`rate_limiter` and :meth:`failure_delay` make the limits. With ``memory://`` they are the
+    in-process :class:`RateLimiter` and :class:`FailureDelay` (each server process counts on its own); with
+    ``redis://``, ``rediss://`` or ``redis+unix://`` they are :class:`SharedRateLimiter` and
+    :class:`SharedFailureDelay` on a :class:`limits.storage.RedisStorage` each (keys
+    ``<key_prefix>:<name>:...``), shared by every process using that Redis and prefix. Nothing connects
+    here: an unreachable Redis shows at the first sign-in, as a 503 (:class:`RateLimitUnavailable`).
+    """
+
+    #: Options of the Redis client (a query string in the URL, e.g. ``?socket_timeout=5``, wins): a sign-in
+    #: waits a few seconds at most for a Redis that does not answer, then is refused.
+    REDIS_OPTIONS: dict[str, Any] = {"socket_connect_timeout": 2.0, "socket_timeout": 2.0}
+
+    def __init__(self, url: str = "memory://", key_prefix: str = "lab-signin"):
+        self.url, self.key_prefix = url, key_prefix
+        self.shared = urlsplit(url).scheme.lower() != "memory"
+
+    def storage(self, name: str) -> Any:
+        """A limits storage for the limit ``name`` (its keys under ``<key_prefix>:<name>``)."""
+        from limits.storage import storage_from_string
+        from redis.backoff import ExponentialBackoff
+        from redis.retry import Retry
+
+        # two quick retries (a restarting Redis, a dropped connection), not redis-py's default ten
+        return storage_from_string(self.url, key_prefix=f"{self.key_prefix}:{name}", wrap_exceptions=True,
+                                   retry=Retry(ExponentialBackoff(cap=0.5, base=0.05), 2), **self.REDIS_OPTIONS)
+
+    def rate_limiter(self, name: str, limit: int, window_s: float) -> RateLimiter | SharedRateLimiter:
+        if not self.shared:
+            return RateLimiter(limit, window_s)
+        return SharedRateLimiter(limit, window_s, self.storage(name))
+
+    def failure_delay(self, name: str, free: int, window_s: float, max_delay_s: float = 60.0
+                      ) -> FailureDelay | SharedFailureDelay:
+        if not self.shared:
+            return FailureDelay(free, window_s, max_delay_s)
+        return SharedFailureDelay(free, window_s, self.storage(name), max_delay_s)
 
 @dataclass(frozen=True)
 class RosterEntry:

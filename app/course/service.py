@@ -42,8 +42,8 @@ from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import sessionmaker
 
-from app.course.auth import (FailureDelay, RateLimiter, RosterError, hash_code, instructor_token, new_access_code,
-                             new_token, parse_roster, token_digest, verify_code)
+from app.course.auth import (LimitStorage, RateLimitUnavailable, RosterError, hash_code, instructor_token,
+                             new_access_code, new_token, parse_roster, token_digest, verify_code)
 from app.course.render import render_statement
 from app.grading import (Exercise, ExerciseNotFound, GradingUnavailable, Report, grade, grading_availability,
                          list_exercises, load_exercise)
@@ -221,9 +221,12 @@ class CourseService:
         self._pool: Optional[ThreadPoolExecutor] = None
         # Sign-in limits an attacker cannot turn against a user: failures count per (id, address) pair and
         # per address; per id alone (an attacker spread over addresses) they only add a short, growing delay.
-        self.pair_limiter = RateLimiter(settings.login_max_failures, settings.login_window_s)
-        self.client_limiter = RateLimiter(settings.login_max_failures_per_client, settings.login_window_s)
-        self.id_delay = FailureDelay(settings.login_max_failures, settings.login_window_s)
+        # LAB_RATE_LIMIT_STORAGE: in this process (memory://) or shared by every process using one Redis.
+        limits = LimitStorage(settings.rate_limit_storage, settings.rate_limit_key_prefix)
+        self.pair_limiter = limits.rate_limiter("pair", settings.login_max_failures, settings.login_window_s)
+        self.client_limiter = limits.rate_limiter("client", settings.login_max_failures_per_client,
+                                                  settings.login_window_s)
+        self.id_delay = limits.failure_delay("id", settings.login_max_failures, settings.login_window_s)
 
     # -- life cycle -----------------------------------------------------------------
     def data_dir(self) -> Path:
@@ -312,12 +315,18 @@ class CourseService:
         address never lock out the same id elsewhere. Per student id across addresses, failures beyond
         the free ones add a growing delay (at most a minute), not a lockout. The instructor has no
         per-id delay: an attacker can only block their own address.
+
+        If the shared storage of these limits (LAB_RATE_LIMIT_STORAGE) cannot be reached, sign-in fails
+        closed: 503 with the reason, before any credential is checked (and when a failure cannot be counted).
         """
         who = "instructor" if token is not None else f"student:{student_id}"
         keys: list[tuple[Any, str]] = [(self.pair_limiter, f"{who}|{client}"), (self.client_limiter, client)]
         if token is None:
             keys.append((self.id_delay, who))
-        self._limited(keys)
+        try:
+            self._limited(keys)
+        except RateLimitUnavailable as exc:
+            raise CourseError(503, (), str(exc), "unavailable", headers={"Retry-After": "30"}) from None
         if token is not None:
             ok = bool(self._instructor_token) and hmac.compare_digest(token.encode(), self._instructor_token.encode())
             role, sid = "instructor", None
@@ -328,11 +337,17 @@ class CourseService:
                 ok = verify_code(code or "", row.code_hash if row is not None else _DUMMY_HASH) and row is not None
             role, sid = "student", student_id
         if not ok:
-            for lim, k in keys:
-                lim.fail(k)
+            try:
+                for lim, k in keys:
+                    lim.fail(k)
+            except RateLimitUnavailable as exc:  # an uncounted failure must not pass as an ordinary 401
+                raise CourseError(503, (), str(exc), "unavailable", headers={"Retry-After": "30"}) from None
             raise CourseError(401, ("body",), "the credentials are not valid", "unauthorized")
-        self.pair_limiter.reset(f"{who}|{client}")
-        self.id_delay.reset(who)
+        try:
+            self.pair_limiter.reset(f"{who}|{client}")
+            self.id_delay.reset(who)
+        except RateLimitUnavailable:  # the credentials are right: sign in; the old failures expire on their own
+            log.warning("signed in without resetting the sign-in limits of %s (their storage failed)", who)
         cookie, csrf = new_token(), new_token()
         now = self.clock()
         with self._db().begin() as s:
