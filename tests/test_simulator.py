@@ -12,6 +12,7 @@ import pytest
 from pydantic import ValidationError
 
 from app.control import get_controller
+from app.control.open_loop import OpenLoop
 from app.dynamics import get_model
 from app.sim.disturbances import PulseDisturbance
 from app.sim.scenario import Scenario, run_scenario
@@ -117,6 +118,85 @@ def test_computation_delay_applies_each_torque_one_tick_late():
     assert np.array_equal(b.tau[1], a.tau[0])  # same state at tick 0, torque arrives at tick 1
     assert np.abs(b.error).max() > np.abs(a.error).max()
 
+
+
+def _same_metrics(a: dict, b: dict, tol: float = 1e-12) -> None:
+    """Same keys; numbers (and per-joint lists, None included) equal to ``tol`` relative to their size."""
+    assert a.keys() == b.keys()
+    for key, x in b.items():
+        y = a[key]
+        xs, ys = (v if isinstance(v, list) else [v] for v in (x, y))
+        assert [v is None for v in xs] == [v is None for v in ys], key
+        for u, v in zip(xs, ys):
+            if u is not None:
+                assert v == pytest.approx(u, rel=tol, abs=tol), key
+
+
+class _Ramp(OpenLoop):
+    """tau = 10 t on every joint: the largest torque would be the one computed at the last tick."""
+
+    name = "ramp_for_tests"
+
+    def compute(self, t, q, qd, q_d, qd_d, qdd_d):
+        self._signals = {"tau_servo": np.zeros(self.n), "tau_model": np.full(self.n, 10.0 * t)}
+        return np.full(self.n, 10.0 * t)
+
+
+def test_no_torque_is_applied_at_the_last_tick_nor_enters_the_torque_metrics():
+    """The last tick (t = duration) starts no interval: its command is never applied (issue 14, item 8).
+
+    ``tau`` keeps one row per tick (a zero-order-hold plot ends flat); the last
+    row repeats the torque held over [t_N-1, t_N], the controller's output at
+    t_N survives only in its signals, and the peak torque is that of the applied rows.
+    """
+    from app.sim.fast.hybrid import simulate_hybrid
+    from app.sim.metrics import error_metrics
+
+    arm = get_model("one_link_arm", {"g": 0.0})
+    for delay in (False, True):
+        runs = [sim(arm, _Ramp(arm, {}, dt=1e-2), hold(0.0), [0.0], [0.0], 1.0, 100, computation_delay=delay)
+                for sim in (simulate, simulate_hybrid)]
+        for res in runs:
+            assert res.ok and len(res.t) == len(res.tau) == 101 and res.final_tick_held
+            assert np.array_equal(res.tau[-1], res.tau[-2])  # held, not the command 10 t_N
+            assert res.signals["tau_model"][-1, 0] == pytest.approx(10.0)  # the law still ran at t_N
+            applied = res.tau_applied
+            assert len(applied) == 100
+            last = 10.0 * (0.98 if delay else 0.99)  # the torque held over the last interval
+            assert applied[-1, 0] == pytest.approx(last)
+            m = res.metrics()
+            assert m == error_metrics(res.t, res.error, res.tau[:-1])
+            assert m["max_abs_torque"] == pytest.approx([last]) and m["samples"] == 101
+            # every applied torque acted: integrating the held torques reproduces the recorded motion
+            qd = np.concatenate([[0.0], np.cumsum(applied[:, 0] * 1e-2)])  # m l^2 = 1, no gravity or friction
+            assert np.allclose(res.qd[:, 0], qd, atol=1e-12)
+            assert np.allclose(res.qdd[:, 0], res.tau[:, 0])  # qdd[k] is the acceleration under tau[k]
+        assert np.allclose(runs[1].tau, runs[0].tau, atol=1e-12, rtol=0)
+        _same_metrics(runs[1].metrics(), runs[0].metrics())
+    # a run that stops early applied every torque it recorded
+    bad = simulate(arm, get_controller("pid", arm, {"kp": 1e6, "kv": 1e3}, dt=1e-2), hold(0.5), [0.0], [0.0],
+                   10.0, 100)
+    assert bad.status == "diverged" and not bad.final_tick_held and len(bad.tau_applied) == len(bad.t)
+
+
+def test_compiled_loop_holds_the_last_torque_like_the_plain_loop():
+    """The numba loop (app.sim.fast) and the plain loop agree on the held last row and on the metrics."""
+    from app.sim.fast import simulate_fast
+
+    arm = get_model("two_link_arm")
+    traj = parse_trajectory({"type": "sinusoid", "offset": [0.2, 0.4], "amplitude": [0.6, 0.3], "frequency": 0.7})
+    for delay in (False, True):
+        ctl = get_controller("computed_torque", arm, {"kp": 100.0, "kv": 20.0}, dt=2e-3)
+        plain = simulate(arm, ctl, traj, [0.0, 0.0], [0.0, 0.0], 0.4, 500, computation_delay=delay)
+        fast = simulate_fast(arm, ctl, traj, [0.0, 0.0], [0.0, 0.0], 0.4, 500, computation_delay=delay)
+        for res in (plain, fast):
+            assert res.ok and res.final_tick_held and len(res.tau) == len(res.t) == 201
+            assert np.array_equal(res.tau[-1], res.tau[-2])
+            assert not np.allclose(res.signals["tau_model"][-1], res.tau[-1])  # the law's output at t_N
+        assert np.max(np.abs(fast.tau - plain.tau)) <= 1e-12 * max(1.0, np.abs(plain.tau).max())
+        assert np.max(np.abs(fast.qdd - plain.qdd)) <= 1e-12 * max(1.0, np.abs(plain.qdd).max())
+        _same_metrics(fast.metrics(), plain.metrics())
+        assert plain.metrics()["max_abs_torque"] == np.abs(plain.tau[:-1]).max(axis=0).tolist()
 
 def test_pulse_disturbance_is_rejected_critically_damped():
     """A 50 ms push on joint 1 under computed torque: the error returns to zero without ringing."""

@@ -64,7 +64,9 @@ def error_metrics(t: np.ndarray, error: np.ndarray, tau: np.ndarray | None = Non
     t, error
         Tick times and the error, shape (N, n).
     tau
-        Applied torques, for the peak torque.
+        The torques actually applied (one row per interval, so without the
+        held last row of a completed run: ``SimResult.tau_applied``), for the
+        peak torque. Its length may be one less than ``t``.
     final_window
         The steady-state error is the mean error over this final fraction of
         the run (robust to sensor noise), per joint.

@@ -18,6 +18,12 @@ def _rows(a: np.ndarray, idx: np.ndarray | slice) -> list:
 def result_to_dict(result: SimResult, max_points: int | None = None) -> dict[str, Any]:
     """The run's time series and metrics as lists of floats.
 
+    Every series has one row per tick, ``tau`` included: ``tau[k]`` is held
+    over [t_k, t_k+1), and the last row of a completed run repeats the
+    torque held over the last interval (no torque starts at t = duration;
+    see :class:`~app.sim.simulator.SimResult`), so a step or line plot of it
+    ends flat. The torque metrics leave that row out.
+
     Parameters
     ----------
     max_points

@@ -50,12 +50,21 @@ class SimResult:
     Arrays have one row per tick, ``t[k] = k / servo_rate``; ``tau[k]`` is the
     torque *applied* over [t_k, t_k+1) (the held controller output, delayed by
     one tick when a computation delay is simulated), ``qdd[k]`` the plant's
-    acceleration at the start of that interval, ``error = q_d - q`` (eq. 10.16,
+    acceleration under ``tau[k]`` at t_k, ``error = q_d - q`` (eq. 10.16,
     true state, not the noisy measurement). ``signals`` holds the controller's
     internal signals. ``status`` is ``"ok"``, ``"diverged"`` (NaN or runaway
     state), ``"domain_error"`` (the plant left its domain, e.g. a singular M)
     or ``"controller_error"`` (the law returned no finite torque of length n);
     then ``message`` says when and why and the arrays stop at that tick.
+
+    The last tick of a completed run (t = duration) starts no interval, so no
+    new torque is applied there: the controller is still called (its signals
+    are recorded) but ``tau[-1]`` repeats the torque held over the last
+    interval (a run of a single tick keeps its one command, never applied)
+    and ``final_tick_held`` is True. A zero-order-hold plot of ``tau`` thus
+    ends flat, every series keeps one row per tick, and the torque metrics
+    use :attr:`tau_applied`, which leaves that row out. A run that stops
+    early applied every torque it recorded.
     """
 
     t: np.ndarray
@@ -71,6 +80,12 @@ class SimResult:
     message: str = ""
     t_stop: float | None = None
     servo_rate: float = 0.0
+    final_tick_held: bool = False
+
+    @property
+    def tau_applied(self) -> np.ndarray:
+        """The rows of ``tau`` applied over an interval: all but the held last row of a completed run."""
+        return self.tau[:-1] if self.final_tick_held and len(self.tau) else self.tau
 
     @property
     def error(self) -> np.ndarray:
@@ -85,8 +100,8 @@ class SimResult:
         return self.status == "ok"
 
     def metrics(self, settle_fraction: float = 0.02) -> dict[str, Any]:
-        """Summary metrics of the error (see :func:`app.sim.metrics.error_metrics`)."""
-        return error_metrics(self.t, self.error, self.tau, settle_fraction=settle_fraction)
+        """Summary metrics of the error and of the applied torques (see :func:`app.sim.metrics.error_metrics`)."""
+        return error_metrics(self.t, self.error, self.tau_applied, settle_fraction=settle_fraction)
 
 
 def karnopp_friction(plant: Model, q: np.ndarray, qd: np.ndarray, applied: np.ndarray,
@@ -301,9 +316,10 @@ def simulate(
         if cmd is None:
             status, last, t_stop = "controller_error", k - 1, tk
             break
-        tau = pending if computation_delay else cmd
-        if computation_delay:
-            pending = cmd
+        if k < n_ticks or k == 0:  # the last tick starts no interval: the last interval's torque stays held
+            tau = pending if computation_delay else cmd
+            if computation_delay:
+                pending = cmd
         for key, val in controller.signals().items():
             signals.setdefault(key, []).append(np.array(val, dtype=float).reshape(-1))
         # --- record the state and the held torque ------------------------------------
@@ -341,7 +357,7 @@ def simulate(
     sig = {key: np.array(vals[:m]) for key, vals in signals.items()}
     return SimResult(t=t[:m], q=qs[:m], qd=qds[:m], qdd=qdds[:m], tau=taus[:m], q_d=q_d[:m], qd_d=qd_d[:m],
                      qdd_d=qdd_d[:m], signals=sig, status=status, message=message, t_stop=t_stop,
-                     servo_rate=float(servo_rate))
+                     servo_rate=float(servo_rate), final_tick_held=status == "ok")
 
 
 def _rk4_step(accel: Callable, t: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray,

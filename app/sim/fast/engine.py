@@ -271,7 +271,7 @@ def simulate_fast(
         signals = {} if code in (1, 2) else {key: np.array([]) for key in signals}
     return SimResult(t=t[:m], q=qs[:m], qd=qds[:m], qdd=qdds[:m], tau=taus[:m], q_d=q_d[:m], qd_d=qd_d[:m],
                      qdd_d=qdd_d[:m], signals=signals, status=status, message=message, t_stop=t_stop,
-                     servo_rate=float(servo_rate))
+                     servo_rate=float(servo_rate), final_tick_held=status == "ok")
 
 
 def _plant_message(plant: Model, errstate: np.ndarray, stick_velocity: float) -> str:

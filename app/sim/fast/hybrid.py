@@ -157,9 +157,10 @@ def simulate_hybrid(
         if cmd is None:
             status, last, t_stop = "controller_error", k - 1, tk
             break
-        tau = pending if computation_delay else cmd
-        if computation_delay:
-            pending = cmd
+        if k < n_ticks or k == 0:  # the last tick starts no interval: the last interval's torque stays held
+            tau = pending if computation_delay else cmd
+            if computation_delay:
+                pending = cmd
         for key, val in controller.signals().items():
             signals.setdefault(key, []).append(np.array(val, dtype=float).reshape(-1))
         # --- the plant's tick, compiled -------------------------------------------------
@@ -194,4 +195,4 @@ def simulate_hybrid(
     sig = {key: np.array(vals[:m]) for key, vals in signals.items()}
     return SimResult(t=t[:m], q=qs[:m], qd=qds[:m], qdd=qdds[:m], tau=taus[:m], q_d=q_d[:m], qd_d=qd_d[:m],
                      qdd_d=qdd_d[:m], signals=sig, status=status, message=message, t_stop=t_stop,
-                     servo_rate=float(servo_rate))
+                     servo_rate=float(servo_rate), final_tick_held=status == "ok")

@@ -669,11 +669,12 @@ def run_loop(mcode, mp, mc, ecode, ep, ec, has_coulomb, ccode, K, fl, q0, qd0, t
                 errstate[2, i] = cmd[i]
             return
         for i in range(n):
-            if delay:
-                tau[i] = pending[i]
-                pending[i] = cmd[i]
-            else:
-                tau[i] = cmd[i]
+            if k < n_ticks or k == 0:  # the last tick starts no interval: the last torque stays held
+                if delay:
+                    tau[i] = pending[i]
+                    pending[i] = cmd[i]
+                else:
+                    tau[i] = cmd[i]
             for j in range(3):
                 sigs[k, j, i] = sig[j, i]
         # --- record the state and the held torque --------------------------------
