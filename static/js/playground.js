@@ -271,7 +271,7 @@ function showMetrics() {
   const { A, B } = state.runs;
   const compare = $("compare").checked && A;
   const runs = compare ? [["A (previous)", A], ["B (latest)", B]] : [["latest", B]];
-  const keys = ["rms_error", "rms_error_total", "max_abs_error", "final_error", "max_abs_tau"]
+  const keys = ["rms_error", "rms_error_total", "max_abs_error", "final_error", "max_abs_torque"]
     .filter((k) => runs.some(([, r]) => r.response.metrics && r.response.metrics[k] !== undefined));
   const head = el("tr", {}, el("th", { scope: "col" }, "metric"), ...runs.map(([n, r]) => el("th", { scope: "col" }, `${n}: ${r.scenario.controller.name}`)));
   const rows = [el("tr", {}, el("td", {}, "status"), ...runs.map(([, r]) => el("td", {}, r.response.status + (r.response.message ? ` (${r.response.message})` : ""))))]
