@@ -551,7 +551,10 @@ def test_exports_and_instructor_views(course, roster):
     inst = course.instructor()
     gs = inst.get(f"/api/instructor/submissions/{sub['id']}/export?format=gradescope").json()
     assert gs["score"] == 6.0 and gs["max_score"] == 12.0 and len(gs["tests"]) == 4
-    assert {t["visibility"] for t in gs["tests"]} == {"visible", "hidden"}
+    # hidden checks and the total wait for the due date (Gradescope shows a total while any test with
+    # points is merely "hidden"); their messages never leave the server
+    assert {t["visibility"] for t in gs["tests"]} == {"visible", "after_due_date"}
+    assert gs["visibility"] == "after_due_date" and SECRET not in json.dumps(gs)
     pl = inst.get(f"/api/instructor/submissions/{sub['id']}/export?format=prairielearn").json()
     assert pl["score"] == pytest.approx(0.5) and pl["gradable"] is True
     assert SECRET not in json.dumps(pl)  # PrairieLearn shows its results to students
