@@ -8,6 +8,7 @@ import pytest
 from app.control import CONTROLLERS, get_controller
 from app.dynamics import InputError, get_model
 from app.dynamics.regressors import coriolis_matrix, regressor_for, theta_from_model
+from app.sim.fast.hybrid import simulate_hybrid
 from app.sim.scenario import Scenario, run_scenario
 from app.sim.simulator import simulate
 from app.sim.trajectories import parse_trajectory
@@ -82,8 +83,8 @@ PATH = parse_trajectory({"type": "sinusoid", "offset": [0.3, -0.5, 0.4], "amplit
                          "frequency": [0.37, 0.53, 0.71]})
 LAWS = {"computed_torque": {"kp": 100.0, "kv": 20.0},
         "slotine_li": {"lam": 10.0, "kd": 20.0, "gamma": 1.0},
-        # per-parameter gains: W = M-hat^-1 Y weighs the small inertia I heavily
-        "adaptive_computed_torque": {"kp": 100.0, "kv": 20.0, "psi": 5.0, "gamma": [10.0, 10.0, 0.2, 0.01]}}
+        # gamma is relative (Gamma = diag(gamma sigma^2)); 3x the default to converge within the 8 s
+        "adaptive_computed_torque": {"kp": 100.0, "kv": 20.0, "psi": 5.0, "gamma": 0.3}}
 
 
 @pytest.fixture(scope="module")
@@ -101,8 +102,8 @@ def runs():
 def test_adaptive_laws_track_far_better_than_computed_torque_with_the_wrong_model(runs):
     """With the payload estimated at half its 2 kg, fixed computed torque keeps an error of
     ~0.15 rad (eq. 10.25); after adapting (last 20% of an 8 s run on a persistently exciting
-    path) both adaptive laws track at least 10x better -- measured 0.85 mrad (Slotine-Li) and
-    1.8 mrad (adaptive computed torque, whose filtered-qd acceleration estimate leaves a small
+    path) both adaptive laws track at least 10x better -- measured 0.84 mrad (Slotine-Li) and
+    0.88 mrad (adaptive computed torque, whose filtered-qd acceleration estimate leaves a small
     residual) against 149 mrad."""
     k = int(0.8 * len(runs["computed_torque"].t))
     err = {name: np.abs(res.error[k:]).max() for name, res in runs.items()}
@@ -113,9 +114,9 @@ def test_adaptive_laws_track_far_better_than_computed_torque_with_the_wrong_mode
 
 def test_parameter_estimates_are_recorded_and_converge(runs):
     """theta_hat is a signal (one row per tick) that starts at the estimate's parameters and ends
-    near the plant's (the path is persistently exciting): measured within 1.5% for the masses
-    and s, 11% (Slotine-Li) and 1.7% (adaptive computed torque) for the least excited inertia I,
-    the error norm shrinking 65x and 19x; we allow 15% per parameter and a 5x shrink."""
+    near the plant's (the path is persistently exciting): measured within 0.8% for the masses
+    and s, 11% (Slotine-Li) and 0.5% (adaptive computed torque) for the least excited inertia I,
+    the error norm shrinking 68x and 30x; we allow 15% per parameter and a 5x shrink."""
     true, start = theta_from_model(PLANT), theta_from_model(ESTIMATE)
     for name in ("slotine_li", "adaptive_computed_torque"):
         th = runs[name].signals["theta_hat"]
@@ -150,9 +151,10 @@ def test_slotine_li_lyapunov_function_never_increases():
 
 def test_adaptive_laws_refuse_bad_parameters_and_keep_the_estimate_physical():
     """psi must stay below kv (strict positive realness) and gamma must fit the parameter count.
-    On an arm whose true parameters lie close to the edge of the physical set, the update pushes
-    the estimate across I mu = s^2, where M-hat would stop being positive definite; the
-    projection keeps every estimate physically consistent (m1 + mu > mu > 0, I mu > s^2), so
+    On an arm whose true parameters lie close to the edge of the physical set, an update with
+    the former uniform gain (Gamma = 0.05 in theta's units) and no margin pushes the estimate
+    across I mu = s^2, where M-hat would stop being positive definite; the bare projection
+    (margin 0) keeps every estimate physically consistent (m1 + mu > mu > 0, I mu > s^2), so
     M-hat stays invertible and the whole 3 s run completes (status "ok", every tick), while the
     same run without the projection stops at t = 0.01 s on a singular M-hat."""
     with pytest.raises(InputError, match="psi must be below kv"):
@@ -161,23 +163,21 @@ def test_adaptive_laws_refuse_bad_parameters_and_keep_the_estimate_physical():
         get_controller("slotine_li", ESTIMATE, {"gamma": [1.0, 2.0]})
     # Why this arm, path and gain. m2 and m3 small and link 3 nearly a point mass put the true
     # theta = [6.7, 2.1, 0.4, 0.081] close to the edge (I mu - s^2 = 0.0101; the estimate with half
-    # the payload: 0.0051), so a gentle update (gamma 0.05 at 1 kHz) already reaches it: measured
+    # the payload: 0.0051), so a gentle update (Gamma 0.05 at 1 kHz) already reaches it: measured
     # active on 50 of 3001 ticks from the 6th on. On the edge link 3 is a point mass, and M-hat is
     # singular only where it lines up with link 2 (q3 = 0 or pi); the path keeps q3 in [0.8, 1.6],
     # so M-hat stays well conditioned there (smallest eigenvalue measured 0.023, the plant's own
-    # 0.024). Not the tests' usual arm: with the payload-only error of PLANT the edge is reached
-    # only by violent gains (gamma = 1), which drive I and s down along the edge towards I = s = 0
-    # where M-hat, positive definite but nearly singular, makes W = M-hat^-1 Y explode (that run
-    # diverges at t = 0.038 s). This 3 s run, measured, completes for gamma 0.05 - 1 at 1 kHz (7
-    # values tried) and for gamma 0.05 at 250 Hz - 2 kHz; run for 8 s, gains from ~0.12 up slide
-    # the same way and diverge near t = 5 s. A law robust to that is a separate matter; this test holds what the
-    # projection guarantees.
+    # 0.024). With the law's defaults (relative gains, margin 0.25) the estimate stops at a quarter
+    # of the model's centroidal inertia instead (measured): see
+    # test_projection_margin_keeps_m_hat_uniformly_positive_definite.
     plant = get_model("three_link_arm", {"m2": 0.05, "m3": 0.05, "izz3": 1e-3, "payload_mass": 2.0})
     estimate = plant.with_params(payload_mass=1.0)
     path = parse_trajectory({"type": "sinusoid", "offset": [0.3, -0.5, 1.2], "amplitude": [0.6, 0.5, 0.4],
                              "frequency": [0.37, 0.53, 0.71]})
     q0, qd0, _ = path.evaluate(0.0)
-    ctl = get_controller("adaptive_computed_torque", estimate, {"gamma": 0.05}, dt=1 / 1000)
+    uniform = {"gamma": (0.05 / regressor_for(estimate).scale() ** 2).tolist(), "margin": 0.0}   # Gamma = 0.05
+    ctl = get_controller("adaptive_computed_torque", estimate, uniform, dt=1 / 1000)
+    assert np.allclose(ctl.gamma, 0.05, rtol=1e-12)
     res = simulate(plant, ctl, path, q0, qd0, 3.0, 1000)
     assert res.status == "ok", res.message
     th = res.signals["theta_hat"]
@@ -188,11 +188,116 @@ def test_adaptive_laws_refuse_bad_parameters_and_keep_the_estimate_physical():
     eig = min(np.linalg.eigvalsh(ctl.regressor.mass_matrix(q, t))[0] for q, t in zip(res.q, th))
     assert eig > 0.5 * min(np.linalg.eigvalsh(plant.mass_matrix(q))[0] for q in res.q)
     # the counterfactual: the same run with the projection switched off loses M-hat's definiteness
-    bare = get_controller("adaptive_computed_torque", estimate, {"gamma": 0.05}, dt=1 / 1000)
-    bare.regressor.project = lambda theta: np.array(theta, dtype=float)
+    bare = get_controller("adaptive_computed_torque", estimate, uniform, dt=1 / 1000)
+    bare.regressor.project = lambda theta, margin=0.0: np.array(theta, dtype=float)
     res = simulate(plant, bare, path, q0, qd0, 3.0, 1000)
     assert res.status == "controller_error" and "not positive definite" in res.message, res.message
     assert set(CONTROLLERS.names()) >= {"slotine_li", "adaptive_computed_torque"}
+
+
+# -- adaptive computed torque with its defaults: an unknown 1 kg payload on the three-link arm -----
+
+class SumOfSines:
+    """q_d = offset + sum_k a_k sin(2 pi f_k t + phi_k) per joint (rows: joints, columns: terms)."""
+
+    def __init__(self, offset: list[float], amplitude: list[list[float]], frequency: list[list[float]],
+                 phase: list[list[float]]):
+        self.offset, self.amplitude = np.array(offset), np.array(amplitude)
+        self.omega, self.phase = 2 * np.pi * np.array(frequency), np.array(phase)
+
+    def evaluate_many(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        arg = self.omega * np.asarray(t, dtype=float).reshape(-1, 1, 1) + self.phase
+        a, w = self.amplitude, self.omega
+        return (self.offset + (a * np.sin(arg)).sum(-1), (a * w * np.cos(arg)).sum(-1),
+                (-a * w * w * np.sin(arg)).sum(-1))
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return tuple(x[0] for x in self.evaluate_many(np.array([t])))
+
+
+PAYLOAD = get_model("three_link_arm", {"payload_mass": 1.0})
+NO_PAYLOAD = PAYLOAD.with_params(payload_mass=0.0)               # the controller's model: no payload
+#: Two sinusoids per joint at six incommensurate frequencies (0.31 - 1.31 Hz): persistently exciting.
+PE_PATH = SumOfSines([0.3, -0.5, 0.4], [[0.4, 0.2], [0.35, 0.2], [0.3, 0.2]],
+                     [[0.31, 0.83], [0.43, 1.07], [0.59, 1.31]], [[0.0, 1.0], [0.5, 2.0], [1.0, 0.3]])
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x * x)))
+
+
+def test_adaptive_computed_torque_defaults_learn_an_unknown_payload():
+    """Issue 14 (item 7). With the defaults, from q = q_d(0) at rest (a scenario's default start),
+    30 s at 500 Hz on a persistently exciting path: the RMS tracking error of the last 3 s is 10x
+    below that of the first 3 s (measured 55x: 0.29 mrad) and 10x below fixed computed torque with
+    the payload-less model (measured 364x), and all four parameters -- the payload changes each --
+    end within 5% (measured -0.13, +0.04, -0.93, -0.38%). The former law, with its uniform gain
+    0.1, ended 7-16% off here, and the former tests' gains [10, 10, 0.2, 0.01] lost M-hat's
+    definiteness at 8 ms. (About 10 s of CPU: the plant compiled, the law in Python.)"""
+    q0, dt, k = PE_PATH.evaluate(0.0)[0], 1 / 500, 3 * 500
+    ctl = get_controller("adaptive_computed_torque", NO_PAYLOAD, dt=dt)
+    res = simulate_hybrid(PAYLOAD, ctl, PE_PATH, q0, np.zeros(3), 30.0, 500)
+    assert res.status == "ok" and len(res.t) == 15001, res.message
+    fixed = simulate_hybrid(PAYLOAD, get_controller("computed_torque", NO_PAYLOAD, dt=dt), PE_PATH, q0,
+                            np.zeros(3), 30.0, 500)
+    late = _rms(res.error[-k:])
+    assert late < _rms(res.error[:k]) / 10 and late < _rms(fixed.error[-k:]) / 10, (late, _rms(res.error[:k]))
+    true = theta_from_model(PAYLOAD)
+    assert np.all(np.abs(res.signals["theta_hat"][-1] - true) < 0.05 * true), res.signals["theta_hat"][-1] / true
+
+
+def test_adaptive_computed_torque_defaults_hold_at_a_finer_servo_period():
+    """The scenario document a user writes -- the law by name with no parameters, the payload
+    unknown to the model, the default start q = q_d(0) at rest, one sinusoid per joint -- runs to
+    the end at 500 Hz and at 2 kHz: both 5 s runs track 5x better in the last second than in the
+    first (measured 10.5x and 17x) and shrink the parameter error (norm measured /3.8 and /24),
+    the finer period doing better, not worse. The former law diverged at 0.038 s at 500 Hz and at
+    2 kHz ran s and I to 16x and 75x their true values."""
+    doc = {"model": {"name": "three_link_arm", "params": {"payload_mass": 1.0}},
+           "model_estimate": {"params": {"payload_mass": 0.0}},
+           "controller": {"name": "adaptive_computed_torque"},
+           "trajectory": {"type": "sinusoid", "offset": [0.3, -0.5, 0.4], "amplitude": [0.6, 0.5, 0.4],
+                          "frequency": [0.37, 0.53, 0.71]},
+           "duration": 5.0}
+    true, start = theta_from_model(PAYLOAD), theta_from_model(NO_PAYLOAD)
+    shrink = {}
+    for rate in (500, 2000):
+        res = run_scenario(Scenario.model_validate({**doc, "servo_rate": rate}))
+        assert res.status == "ok" and len(res.t) == 5 * rate + 1, res.message
+        assert _rms(res.error[-rate:]) < _rms(res.error[:rate]) / 5, rate
+        shrink[rate] = np.linalg.norm(start - true) / np.linalg.norm(res.signals["theta_hat"][-1] - true)
+    assert shrink[500] > 2 and shrink[2000] > shrink[500], shrink
+
+
+def test_projection_margin_keeps_m_hat_uniformly_positive_definite():
+    """regressor.project(theta, margin) keeps the masses and link 3's centroidal inertia at least
+    ``margin``, its inertia at most 1 / margin, times the model's: however wild the estimate,
+    M-hat(q) then stays positive definite with a bounded inverse (book arm, margin 0.25: smallest
+    eigenvalue >= 0.25 x the model's, also under an adversarial search; we require 0.2x), while
+    estimates inside (the arm with its payload) pass unchanged. The scale of s, zero on the book's
+    arm, is its consistency bound sqrt(mu I). A gain 30x the default, from rest, drives the
+    estimate onto these bounds (measured on 139 ticks) yet the 4 s run completes with M-hat's
+    smallest eigenvalue >= 0.0235 along it; with margin 0 it diverges at 6 ms."""
+    reg = regressor_for(NO_PAYLOAD)
+    assert np.allclose(reg.scale(), [7.9, 3.3, np.sqrt(3.3 * 0.1), 0.1])
+    inside = theta_from_model(PAYLOAD)
+    assert np.array_equal(reg.project(inside, 0.25), inside)
+    rng = np.random.default_rng(4)
+    qs = rng.uniform(-np.pi, np.pi, (40, 3))
+    floor = min(np.linalg.eigvalsh(NO_PAYLOAD.mass_matrix(q))[0] for q in qs)          # 0.075
+    for _ in range(200):
+        th = reg.project(reg.theta() * np.exp(rng.uniform(-4, 4, 4)) * rng.choice([-1.0, 1.0], 4), 0.25)
+        assert 0.25 * 3.3 <= th[1] <= 3.3 / 0.25 and th[0] - th[1] >= 0.25 * 4.6 * (1 - 1e-9)
+        assert th[3] <= 0.1 / 0.25 and th[3] - th[2] ** 2 / th[1] >= 0.25 * 0.1 * (1 - 1e-9)
+        assert min(np.linalg.eigvalsh(reg.mass_matrix(q, th))[0] for q in qs) > 0.2 * floor
+    q0 = PE_PATH.evaluate(0.0)[0]
+    eig = {}
+    for margin, status in ((0.25, "ok"), (0.0, "diverged")):
+        ctl = get_controller("adaptive_computed_torque", NO_PAYLOAD, {"gamma": 3.0, "margin": margin}, dt=1 / 500)
+        res = simulate_hybrid(PAYLOAD, ctl, PE_PATH, q0, np.zeros(3), 4.0, 500)
+        assert res.status == status, res.message
+        eig[margin] = min(np.linalg.eigvalsh(reg.mass_matrix(q, t))[0] for q, t in zip(res.q, res.signals["theta_hat"]))
+    assert eig[0.25] > 0.2 * floor and eig[0.0] < 1e-3 * floor, eig      # margin 0: M-hat all but singular
 
 
 def test_scenario_runs_an_adaptive_controller():

@@ -7,9 +7,10 @@ controller's model estimate (the scenario's ``model_estimate``), and updates
 it once per servo tick by explicit Euler integration of its adaptation law,
 keeping it physically consistent
 (:meth:`app.dynamics.regressors.Regressor.project`: positive masses, a link
-inertia no smaller than its first moment allows) so that M-hat(q) is
-positive definite at every q. The projection is inactive while the estimate
-stays physical, which is when the laws' Lyapunov arguments apply unchanged.
+inertia no smaller than its first moment allows; a law may ask for a margin
+from that boundary, ``_margin``) so that M-hat(q) is positive definite at
+every q. The projection is inactive while the estimate stays inside, which
+is when the laws' Lyapunov arguments apply unchanged.
 The estimate in use at each tick is recorded as the signal ``theta_hat`` so
 its convergence can be watched; :meth:`AdaptiveController.theta_names`
 names its entries.
@@ -56,6 +57,7 @@ class AdaptiveController(Controller):
             raise InputError(f"gamma must be one number or {p} values (one per parameter "
                              f"{', '.join(self.regressor.param_names)}), got {gamma.size}")
         self.gamma = gamma
+        self._margin = 0.0          # fraction of the model's masses / inertia the projection keeps (subclasses)
         self.theta0 = self.regressor.theta()
         self._lo = self._bound(self.params.theta_min, "theta_min", -np.inf)
         self._hi = self._bound(self.params.theta_max, "theta_max", np.inf)
@@ -73,7 +75,7 @@ class AdaptiveController(Controller):
 
     def reset(self) -> None:
         super().reset()
-        self.theta_hat = self.regressor.project(np.clip(self.theta0.copy(), self._lo, self._hi))
+        self.theta_hat = self.regressor.project(np.clip(self.theta0.copy(), self._lo, self._hi), self._margin)
 
     def theta_names(self) -> tuple[str, ...]:
         """Names of the entries of ``theta_hat`` (see :mod:`app.dynamics.regressors`)."""
@@ -82,4 +84,5 @@ class AdaptiveController(Controller):
     def _adapt(self, rate: np.ndarray) -> None:
         """theta-hat += dt * rate (explicit Euler at the servo rate), clipped to the bounds and projected
         into the physically consistent set of the regressor (so M-hat(q) stays positive definite)."""
-        self.theta_hat = self.regressor.project(np.clip(self.theta_hat + self.dt * rate, self._lo, self._hi))
+        self.theta_hat = self.regressor.project(np.clip(self.theta_hat + self.dt * rate, self._lo, self._hi),
+                                                self._margin)

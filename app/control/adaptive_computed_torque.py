@@ -16,16 +16,22 @@ __all__ = ["AdaptiveComputedTorqueParams", "AdaptiveComputedTorque"]
 
 
 class AdaptiveComputedTorqueParams(ServoGains, AdaptationParams):
-    """Servo gains per unit mass (``kp``/``kv`` or ``k_cl``), the error filter Psi, the acceleration filter."""
+    """Servo gains per unit mass (``kp``/``kv`` or ``k_cl``), the error filter Psi, the acceleration filter,
+    the relative adaptation gain and the margin of the projection."""
 
     gamma: PositiveGain = Field(
-        0.1, description="adaptation gain, diagonal of Gamma: one number or one per parameter, > 0; W = M-hat^-1 Y "
-                         "weighs small inertias heavily, so per-parameter gains are usually needed (default 0.1)")
+        0.1, description="relative adaptation gain [s^2/rad^2], one number or one per parameter, > 0: "
+                         "Gamma = diag(gamma sigma^2), sigma the parameters' magnitudes in the model estimate, so "
+                         "every parameter adapts at the same relative rate on any plant (default 0.1)")
     psi: PositiveGain = Field(5.0, description="Psi, diagonal [1/s], > 0 and < kv: E1 = E_dot + Psi E; with 0 < psi < kv "
                                                "the error system seen by the update is strictly positive real")
     accel_filter_hz: float = Field(30.0, gt=0, allow_inf_nan=False,
                                    description="corner of the first-order filter that differentiates qd to estimate "
                                                "qdd [Hz], > 0; higher = less lag, more noise")
+    margin: float = Field(0.25, ge=0, lt=1, allow_inf_nan=False,
+                          description="the estimate's masses and inertias are kept between margin and 1 / margin "
+                                      "times the model estimate's, so M-hat stays positive definite with a bounded "
+                                      "inverse; 0 = physical consistency only (default 0.25)")
 
 
 class AdaptiveComputedTorque(AdaptiveController):
@@ -33,22 +39,34 @@ class AdaptiveComputedTorque(AdaptiveController):
 
     tau' = qdd_d + Kv E_dot + Kp E (eq. 10.15). With the true parameters
     theta the closed loop is Edd + Kv E_dot + Kp E = M-hat^-1 Y(q, qd, qdd) (theta - theta-hat)
-    (eq. 10.25 in regressor form), so the update
-    theta-hat_dot = Gamma W^T E1 with W = M-hat^-1 Y(q, qd, qdd) and the
-    filtered servo error E1 = E_dot + Psi E drives the parameter error out.
+    (eq. 10.25 in regressor form), so the update theta-hat_dot = Gamma W^T E1,
+    W = M-hat^-1 Y(q, qd, qdd), with the filtered servo error E1 = E_dot + Psi E
+    (strictly positive real for 0 < psi < kv) drives the parameter error out
+    [20, 21] -- a proof that needs M-hat^-1 bounded.
 
-    The acceleration. This law needs the regressor at the *measured* qdd,
-    which the controller is not given (the simulator passes q and qd only).
-    We estimate it by a first-order "dirty derivative" of the measured qd,
-    qdd-hat = w_f s / (s + w_f) qd with w_f = 2 pi ``accel_filter_hz``,
-    discretised exactly for a held input. The estimate lags the true qdd by
-    about 1/w_f, so the update sees a regression error of roughly
-    qddd / w_f: small for smooth paths and w_f well above the path's
-    bandwidth, but it leaves a small residual tracking error (the Slotine-Li
-    law avoids the issue). M-hat is rebuilt from theta-hat every tick; the
-    projection of the estimate onto physically consistent parameters keeps it
-    positive definite (should a model family without that guarantee lose it,
-    the law stops with an error).
+    Why the bare law diverged (three-link arm, unknown 1 kg payload).
+    (1) Gain scale. Parameter p's loop gain is Gamma_p |W_p|^2, and |W_p| ~
+    (the acceleration it accounts for) / theta_p: one Gamma for parameters
+    from 7.9 kg to 0.1 kg m^2 gave the s and I loops 60-250x the masses'
+    (path means 6, 19, 1070, 1630 s^-2 at Gamma = 0.1; peaks 9100). So fast
+    a loop outruns the 500 Hz update (it diverges with the true qdd too) and
+    at finer periods the qdd estimate's lag turns its ringing into drift;
+    either way theta-hat slid to the consistency boundary I mu = s^2, where
+    M-hat^-1, so W, blow up. Hence Gamma = diag(gamma sigma^2), sigma =
+    ``regressor.scale()`` the estimate's parameter magnitudes: relative
+    errors adapt alike and gamma means the same on any plant. (2) Start-up
+    transients: a servo error from the initial state drives theta-hat before
+    any parameter error does (V = x^T P x + theta~^T Gamma^-1 theta~ bounds,
+    not prevents, the excursion; the former tests' gains, 0.9 relative on
+    mu, took mu to 0 in 8 ms from rest). The projection keeps the masses and
+    link 3's centroidal inertia >= ``margin``, its inertia <= 1 / ``margin``,
+    times the model's (:meth:`~app.dynamics.regressors.Regressor.project`), so
+    M-hat^-1 stays bounded, as the proof assumes.
+
+    The acceleration: not measured, it is the dirty derivative of qd,
+    qdd-hat = w_f s / (s + w_f) qd, w_f = 2 pi ``accel_filter_hz``, discretised
+    exactly for a held input. Its lag ~1/w_f biases the regression by about
+    qddd / w_f: a small residual (the Slotine-Li law needs no qdd).
 
     Signals: ``theta_hat``, ``qdd_hat``, ``E1``, ``tau_servo`` = tau', ``tau_model`` = V-hat + G-hat.
     """
@@ -60,6 +78,8 @@ class AdaptiveComputedTorque(AdaptiveController):
 
     def _setup(self) -> None:
         super()._setup()
+        self.gamma = self.gamma * self.regressor.scale() ** 2      # Gamma = diag(gamma sigma^2), in theta's units
+        self._margin = self.params.margin
         self.kp, self.kv = self.params.servo_gains(self.n)
         self.psi = gain_vector(self.params.psi, self.n, "psi")
         if np.any(self.psi >= self.kv):
@@ -89,7 +109,7 @@ class AdaptiveComputedTorque(AdaptiveController):
         except np.linalg.LinAlgError:
             raise SingularMassMatrix(f"{self.name}: the adapted M-hat is not positive definite at t = {t:.6g} s, "
                                      f"q = {np.round(q, 6).tolist()}, theta_hat = {np.round(theta, 6).tolist()}; "
-                                     "lower gamma or bound the estimate with theta_min", q, qd) from None
+                                     "lower gamma or raise margin", q, qd) from None
         w = np.linalg.solve(chol.T, np.linalg.solve(chol, reg(q, qd, qdd_hat)))   # M-hat^-1 Y(q, qd, qdd-hat)
         e1 = ed + self.psi * e
         self._signals = {"theta_hat": theta.copy(), "qdd_hat": qdd_hat, "E1": e1, "tau_servo": tau_p,

@@ -61,7 +61,9 @@ class Regressor:
 
     Attributes ``n``, ``n_params``, ``param_names``, ``friction``; methods
     :meth:`theta`, :meth:`filtered`, ``__call__`` (the plain regressor),
-    :meth:`mass_matrix` and :meth:`coriolis_matrix` for a parameter vector.
+    :meth:`mass_matrix` and :meth:`coriolis_matrix` for a parameter vector,
+    :meth:`scale` (the parameters' magnitudes) and :meth:`project` (into the
+    physically consistent set, optionally with a margin).
     """
 
     n: int
@@ -85,8 +87,14 @@ class Regressor:
     def coriolis_matrix(self, q: Any, qd: Any, theta: Any = None) -> np.ndarray:
         raise NotImplementedError
 
-    def project(self, theta: np.ndarray) -> np.ndarray:
-        """Move theta into the physically consistent set (see the subclasses), where M(q) > 0 for every q."""
+    def scale(self) -> np.ndarray:
+        """Typical magnitude of each parameter for the regressor's own model (> 0): the unit in which an
+        adaptive law measures parameter errors (see the subclasses)."""
+        return np.maximum(np.abs(self.theta()), 1e-12)
+
+    def project(self, theta: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Move theta into the physically consistent set (see the subclasses), where M(q) > 0 for every q;
+        ``margin`` in [0, 1) keeps it that fraction of the model's own values away from the boundary."""
         return theta
 
 
@@ -222,7 +230,19 @@ class ArmRegressor(Regressor):
         _, dmb, _ = self.basis(q)
         return np.einsum("p,pij->ij", th[: self.n_inertial], self._christoffel(dmb, qd))
 
-    def project(self, theta: np.ndarray) -> np.ndarray:
+    def scale(self) -> np.ndarray:
+        """Magnitudes of the model's parameters: |theta| but sqrt(mu I) for s (its consistency bound
+        |s| < sqrt(mu I); the book's link 3 has s = 0) and, for a viscous coefficient, at least M_jj(0) / 1 s."""
+        th = self.theta()
+        sc = np.abs(th)
+        if self._kind == "three":
+            sc[2] = math.sqrt(th[1] * th[3])
+        if self.friction:
+            m_diag = np.diag(self.mass_matrix(np.zeros(self.n), th))
+            sc[self.n_inertial:] = np.maximum(sc[self.n_inertial:], m_diag)
+        return sc
+
+    def project(self, theta: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Clip theta into the set of parameters some real arm of the family has.
 
         one-link: m' > 0; two-link: m1 + m2' > m2' > 0 (m1 > 0); three-link:
@@ -230,19 +250,33 @@ class ArmRegressor(Regressor):
         of mass is positive: I - s^2/mu3 > 0 for some mu3 <= mu); viscous
         coefficients >= 0. The set is convex and M(q) is positive definite on
         it for every q. Margins of 1e-6 relative keep the inequalities strict.
+
+        With ``margin`` in (0, 1) the set shrinks (convex still) to where the
+        masses m1, m2' (or mu) lie between margin and 1 / margin times the
+        model's own, link 3's inertia I is at most 1 / margin times and its
+        centroidal inertia I - s^2/mu at least margin times the model's (so
+        |s| <= the model's sqrt(mu I) / margin). There M = J^T B J -- J of full
+        rank at every q, B holding m1 and body 3's mass-inertia block with
+        smallest eigenvalue >= mu (I - s^2/mu) / (mu + I) -- is uniformly
+        positive definite with a bounded inverse, instead of singular on the
+        boundary I mu = s^2. Entries outside are clipped; an s too large for
+        the clipped I is shrunk onto the bound.
         """
         th = np.array(theta, dtype=float)
-        scale = np.abs(self.theta()[: self.n_inertial]).max()
-        tiny = 1e-6 * scale
+        ref = self.theta()
+        tiny = 1e-6 * np.abs(ref[: self.n_inertial]).max()
+        hi = 1.0 / margin if margin > 0 else math.inf
         if self._kind == "one":
-            th[0] = max(th[0], tiny)
-        elif self._kind == "two":
-            th[1] = max(th[1], tiny)
-            th[0] = max(th[0], th[1] * (1 + 1e-6) + tiny)
+            th[0] = min(max(th[0], margin * ref[0], tiny), hi * ref[0])
         else:
-            th[1] = max(th[1], tiny)
-            th[0] = max(th[0], th[1] * (1 + 1e-6) + tiny)
-            th[3] = max(th[3], th[2] ** 2 / th[1] * (1 + 1e-6) + 1e-6 * tiny)
+            th[1] = min(max(th[1], margin * ref[1], tiny), hi * ref[1])             # m2' (two-link) or mu > 0
+            m1 = ref[0] - ref[1]
+            th[0] = min(max(th[0], th[1] * (1 + 1e-6) + max(margin * m1, tiny)), th[1] + hi * m1)     # m1 > 0
+        if self._kind == "three":
+            floor = max(margin * (ref[3] - ref[2] ** 2 / ref[1]), 1e-6 * tiny)     # link 3's centroidal inertia
+            th[3] = min(max(th[3], th[2] ** 2 / th[1] * (1 + 1e-6) + floor), hi * ref[3])
+            if th[3] < th[2] ** 2 / th[1] * (1 + 1e-6) + floor:                      # I at its ceiling: shrink s
+                th[2] = math.copysign(math.sqrt((th[3] - floor) * th[1] / (1 + 1e-6)), th[2])
         if self.friction:
             th[self.n_inertial:] = np.maximum(th[self.n_inertial:], 0.0)
         return th
@@ -286,10 +320,11 @@ class ScalingRegressor(Regressor):
             cols.append(m.smooth_friction(q, qr_d))
         return np.column_stack(cols)
 
-    def project(self, theta: np.ndarray) -> np.ndarray:
-        """Keep the inertia scale positive (>= 1e-6) and the friction scale >= 0."""
+    def project(self, theta: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Keep the inertia scale positive (>= 1e-6; in [margin, 1 / margin] for a margin) and the friction
+        scale >= 0."""
         th = np.array(theta, dtype=float)
-        th[0] = max(th[0], 1e-6)
+        th[0] = min(max(th[0], margin, 1e-6), 1.0 / margin if margin > 0 else math.inf)
         if self.friction:
             th[3] = max(th[3], 0.0)
         return th
