@@ -119,7 +119,27 @@ class Settings(SandboxSettings):
         "lab-signin", description="prefix of the sign-in limits' keys in that Redis (letters, digits, `.`, `_`, "
                                   "`-`): servers of one course share it; another course on the same Redis needs "
                                   "its own")
-    grading_threads: int = Field(2, ge=1, le=64, description="submissions graded at the same time")
+    grading_threads: int = Field(2, ge=1, le=64, description="interactive gradings (submissions and runs from "
+                                                             "the exercise page or the API) at the same time; "
+                                                             "batch and regrade jobs use the LAB_WORKERS processes "
+                                                             "instead, never these threads (docs/performance.md)")
+    anonymous_grading_threads: int | None = Field(
+        None, ge=1, le=64,
+        description="of those, how many anonymous runs may hold at once; with two or more grading threads never "
+                    "all of them (larger values are lowered to LAB_GRADING_THREADS - 1), so a signed-in "
+                    "submission never waits behind anonymous code; with one thread it waits at most one "
+                    "anonymous run (at most LAB_ANONYMOUS_TIME_LIMIT_S)")
+    anonymous_time_limit_s: float = Field(
+        10.0, gt=0, le=600,
+        description="time budget of an anonymous run of the visible checks [s] (the grader's time_limit; at most "
+                    "the exercise's own); signed-in runs and submissions get the exercise's limit")
+    anonymous_queue_max: int = Field(10, ge=0, le=10_000,
+                                     description="anonymous runs waiting for a grader at most; one more gets 429 "
+                                                 "(the anonymous share is full) with Retry-After")
+    grading_queue_max: int = Field(100, ge=1, le=100_000,
+                                   description="gradings waiting for a grader at most (all kinds; one in flight "
+                                               "per student and per anonymous client address); one more gets 503 "
+                                               "with Retry-After")
     grading_backend: Literal["local", "celery"] = Field(
         "local", description="where batch and regrade jobs run: the server's process pool, or Celery workers "
                              "(app.jobs.CeleryJobExecutor; broker LAB_CELERY_BROKER_URL)")
@@ -211,6 +231,8 @@ def _default_text(name: str, field: Any) -> str:
         return "the SQLite file's folder, else `./data`"
     if name == "database_schema":
         return "(none: the search path)"
+    if name == "anonymous_grading_threads":
+        return "half of LAB_GRADING_THREADS, rounded up (at most LAB_GRADING_THREADS - 1, at least 1)"
     d = field.default
     if isinstance(d, bool):
         return "true" if d else "false"

@@ -11,7 +11,7 @@ from app.api.schemas import ErrorResponse
 from app.grading.grade import MAX_SOURCE_BYTES
 
 __all__ = ["COURSE_ERRORS", "LoginRequest", "Me", "SourceBody", "LatePolicy", "AssignmentIn", "AssignmentPatch", "TokenOut",
-           "assignment_columns"]
+           "assignment_columns", "GradingState", "GradingProgress", "GradingError", "GRADING_ID_PATTERN", "WAIT_QUERY"]
 
 
 class _Strict(BaseModel):
@@ -51,6 +51,54 @@ class SourceBody(_Strict):
     """The student's Python file as text."""
 
     source: str = Field(max_length=MAX_SOURCE_BYTES, description="the whole submission file")
+
+
+#: A grading's id: 32 lowercase hex digits (128 random bits).
+GRADING_ID_PATTERN = r"^[0-9a-f]{32}$"
+
+#: What ``?wait=`` of run and submit means (the description of the query parameter).
+WAIT_QUERY = ("true (the default): answer when the grading is done, with the report (and `grading`: position, "
+              "wait, time limit); false: answer at once with 202 and the grading's state (GradingState), then "
+              "follow its `status_url`")
+
+
+class GradingProgress(BaseModel):
+    """Checks finished so far, of how many, and the check running now (hidden checks by number only)."""
+
+    done: int
+    total: int
+    current: Optional[str] = None
+
+
+class GradingError(BaseModel):
+    """Why a grading failed: the HTTP status the synchronous call would have answered, and its error body."""
+
+    status: int
+    message: str
+    detail: list[dict[str, Any]] = []
+
+
+class GradingState(BaseModel):
+    """A queued, running or ended grading (``?wait=false`` of run and submit; ``GET /api/gradings/{id}``)."""
+
+    id: str = Field(description="the grading's id (unguessable; kept for a while after it ends)")
+    kind: Literal["run", "submission"]
+    exercise_id: str
+    state: Literal["queued", "running", "done", "failed"]
+    position: Optional[int] = Field(None, description="1: the next to start (queued only)")
+    queue_length: int = Field(description="gradings waiting now, all kinds")
+    estimated_wait_s: Optional[float] = Field(None, description="until it starts, from recent grading times [s]")
+    estimated_left_s: Optional[float] = Field(None, description="until it ends, from recent grading times [s]")
+    elapsed_s: float = Field(description="since it was queued [s]")
+    time_limit_s: float = Field(description="the grading's time budget [s] (shorter for anonymous runs)")
+    checks: int = Field(description="how many checks it runs")
+    progress: Optional[GradingProgress] = Field(None, description="reported by the grader while it runs, if it "
+                                                                  "reports progress (the default grader does not)")
+    note: Optional[str] = Field(None, description="e.g. why the time limit is shorter")
+    status_url: str
+    result: Optional[dict[str, Any]] = Field(None, description="state done: the synchronous answer (the run's "
+                                                               "report, or the recorded submission)")
+    error: Optional[GradingError] = None
 
 
 class LatePolicy(_Strict):
@@ -119,6 +167,7 @@ COURSE_ERRORS: dict = {
     409: _err("conflict, e.g. the submission limit is reached"),
     413: _err("request body over the server's size limit"),
     422: _err("invalid request; the message names the field"),
-    429: _err("too many failed sign-in attempts; see Retry-After"),
-    503: _err("the grading backend is unavailable"),
+    429: _err("too many failed sign-in attempts, or a grading limit (one grading in flight per student or per "
+              "anonymous client address; the anonymous share of the graders is full); see Retry-After"),
+    503: _err("the grading backend is unavailable, or the grading queue is full (see Retry-After)"),
 }

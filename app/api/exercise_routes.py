@@ -3,6 +3,8 @@
 * ``GET /api/exercises``, ``GET /api/exercises/{id}``: anyone;
 * ``POST /api/exercises/{id}/run``: anyone, visible checks only, not recorded;
 * ``POST /api/exercises/{id}/submissions``: a signed-in student; graded and recorded;
+* ``GET /api/gradings/{id}``: a queued or running grading's place, estimate and progress (``?wait=false`` of
+  the two above answers at once with 202 and this state);
 * ``GET /api/exercises/{id}/submissions``: the caller's own; ``GET /api/submissions/{id}``: owner or instructor.
 """
 
@@ -11,13 +13,14 @@ from __future__ import annotations
 from typing import Any
 
 import anyio
-from fastapi import APIRouter, Depends, FastAPI, Request
+from fastapi import APIRouter, Depends, FastAPI, Path, Query, Request, Response
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from app.api.auth_routes import _client as client_address  # the address the sign-in limits key on
 from app.api.auth_routes import course_service, install_course_errors, principal
 from app.api.auth_routes import router as auth_router
-from app.api.course_schemas import COURSE_ERRORS, SourceBody
+from app.api.course_schemas import COURSE_ERRORS, GRADING_ID_PATTERN, WAIT_QUERY, GradingState, SourceBody
 from app.api.errors import ApiError
 from app.api.instructor_routes import router as instructor_router
 from app.course.service import CourseError, CourseService, Principal
@@ -41,18 +44,43 @@ def detail(exercise_id: str, request: Request, p: Principal = Depends(principal)
     return course_service(request).exercise_detail(exercise_id, p)
 
 
-@router.post("/exercises/{exercise_id}/run", summary="Run the visible checks (not recorded)")
-async def run(exercise_id: str, body: SourceBody, request: Request, p: Principal = Depends(principal)
+_QUEUED = {202: {"model": GradingState, "description": "`?wait=false`: queued; follow `status_url`"}}
+
+
+@router.post("/exercises/{exercise_id}/run", summary="Run the visible checks (not recorded)", responses=_QUEUED)
+async def run(exercise_id: str, body: SourceBody, request: Request, response: Response,
+              wait: bool = Query(True, description=WAIT_QUERY), p: Principal = Depends(principal)
               ) -> dict[str, Any]:
-    """Open to anyone: the student's code runs in the grader's sandbox; the report is the student view."""
-    return await course_service(request).run(exercise_id, body.source, p)
+    """Open to anyone: the student's code runs in the grader's sandbox; the report is the student view.
+
+    Anonymous runs: one at a time per client address, a short time limit (LAB_ANONYMOUS_TIME_LIMIT_S) and
+    a bounded share of the graders, after every signed-in grading in the queue."""
+    out = await course_service(request).run(exercise_id, body.source, p, client=client_address(request), wait=wait)
+    if not wait:
+        response.status_code = 202
+    return out
 
 
-@router.post("/exercises/{exercise_id}/submissions", status_code=201, summary="Submit (signed-in student)")
-async def submit(exercise_id: str, body: SourceBody, request: Request, p: Principal = Depends(principal)
+@router.post("/exercises/{exercise_id}/submissions", status_code=201, summary="Submit (signed-in student)",
+             responses=_QUEUED)
+async def submit(exercise_id: str, body: SourceBody, request: Request, response: Response,
+                 wait: bool = Query(True, description=WAIT_QUERY), p: Principal = Depends(principal)
                  ) -> dict[str, Any]:
-    """Graded on every check and recorded; the response is the student view of the report."""
-    return await course_service(request).submit(exercise_id, body.source, p)
+    """Graded on every check and recorded; the response is the student view of the report. One grading
+    (submission or run) at a time per student: another while one is queued or running gets 429."""
+    out = await course_service(request).submit(exercise_id, body.source, p, client=client_address(request),
+                                               wait=wait)
+    if not wait:
+        response.status_code = 202
+    return out
+
+
+@router.get("/gradings/{grading_id}", response_model=GradingState, summary="A queued or running grading's state")
+def grading(request: Request, grading_id: str = Path(pattern=GRADING_ID_PATTERN),
+            p: Principal = Depends(principal)) -> dict[str, Any]:
+    """Position in the queue, estimated wait, progress while it runs; once done the answer run or submit
+    would have given (`result`) or their error (`error`). Only the caller's own (404 otherwise)."""
+    return course_service(request).grading(grading_id, p)
 
 
 @router.get("/exercises/{exercise_id}/submissions", summary="My submissions of an exercise (newest first)")

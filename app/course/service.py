@@ -12,8 +12,14 @@ what that caller may see:
 * the instructor: everything, including full reports.
 
 Student code is graded by :mod:`app.grading` (its default runner is the
-sandbox, never this process), in a small thread pool so the event loop keeps
-answering. Late penalties and due-date visibility are computed when read,
+sandbox, never this process) on a few grading threads behind a fair queue
+(:mod:`app.course.queue`: signed-in work first and round-robin across
+students, anonymous runs within a bounded share and a short time limit, one
+grading in flight per student or anonymous client address), so the event
+loop keeps answering; ``?wait=false`` and ``GET /api/gradings/{id}`` show a
+grading's place in the queue and its progress.
+
+Late penalties and due-date visibility are computed when read,
 from the stored submission time and the assignment's current settings, with
 an injectable clock (``service.clock``), so an instructor who moves a due
 date changes every affected grade consistently.
@@ -27,13 +33,15 @@ from __future__ import annotations
 
 import asyncio
 import hmac
+import inspect
 import logging
 import math
 import re
 import sys
 import time
 import uuid
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import CancelledError
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional
@@ -44,6 +52,7 @@ from sqlalchemy.orm import sessionmaker
 
 from app.course.auth import (LimitStorage, RateLimitUnavailable, RosterError, hash_code, instructor_token,
                              new_access_code, new_token, parse_roster, token_digest, verify_code)
+from app.course.queue import GradingJob, GradingQueue, ProgressFn, QueueRefused
 from app.course.render import render_statement
 from app.grading import (Exercise, ExerciseNotFound, GradingUnavailable, Report, grade, grading_availability,
                          list_exercises, load_exercise)
@@ -67,8 +76,10 @@ SECTION_TITLES = {
 }
 
 DAY_S = 86_400.0
-#: The grader: ``(exercise, source, only) -> Report``; tests inject a fake.
-Grader = Callable[[Exercise, str, Optional[list[str]]], Report]
+#: The grader: ``(exercise, source, only, *, time_limit=None, progress=None) -> Report``; tests inject a fake.
+#: ``time_limit`` (the grading's budget [s], None: the exercise's) and ``progress`` (a
+#: :data:`app.course.queue.ProgressFn`) are passed only to a grader whose signature takes them.
+Grader = Callable[..., Report]
 _LINE = re.compile(r"\bline (\d+)\b")
 
 
@@ -166,9 +177,44 @@ def first_start_message(token_file: Optional[Path], new: bool) -> str:
     return "\n".join(lines)
 
 
-def _default_grader(exercise: Exercise, source: str, only: Optional[list[str]]) -> Report:
+def _default_grader(exercise: Exercise, source: str, only: Optional[list[str]],
+                    time_limit: Optional[float] = None, progress: Optional[ProgressFn] = None) -> Report:
     # app.grading's default runner: the sandbox (or its subprocess stand-in), never this process.
-    return grade(exercise, source, only=only)
+    return grade(exercise, source, only=only, time_limit=time_limit, progress=progress)
+
+
+def _keywords(fn: Callable[..., Any]) -> set[str]:
+    """The keyword arguments ``fn`` takes (``{"*"}`` when it takes any)."""
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):
+        return set()
+    if any(q.kind is inspect.Parameter.VAR_KEYWORD for q in params):
+        return {"*"}
+    return {q.name for q in params if q.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD,
+                                                  inspect.Parameter.KEYWORD_ONLY)}
+
+
+def _display_names(checks: list[Any], after_due_date: bool) -> dict[str, str]:
+    """Check name -> the name the student may see (as :func:`student_report` renames hidden checks)."""
+    out, n = {}, 0
+    for c in checks:
+        if c.visibility == "hidden" or (c.visibility == "after_due_date" and not after_due_date):
+            n += 1
+            out[c.name] = (f"hidden check {n}" if c.visibility == "hidden"
+                           else f"check shown after the due date ({n})")
+        else:
+            out[c.name] = c.name
+    return out
+
+
+def _error_view(exc: BaseException) -> dict[str, Any]:
+    """A failed grading's error as the API's error body plus its status: ``{"status", "message", "detail"}``."""
+    if not isinstance(exc, CourseError):
+        exc = CourseError(503, (), f"the grading did not run: {exc or type(exc).__name__}", "unavailable")
+    detail = [{"loc": list(loc), "msg": msg, "type": exc.type} for loc, msg in exc.errors]
+    message = "; ".join(f"{'.'.join(str(x) for x in loc)}: {msg}" if loc else msg for loc, msg in exc.errors)
+    return {"status": exc.status, "message": message, "detail": detail}
 
 
 def _iso(t: float) -> str:
@@ -218,7 +264,8 @@ class CourseService:
         self._session: Any = None
         self._instructor_token: Optional[str] = None
         self.instructor_token_file: Optional[Path] = None
-        self._pool: Optional[ThreadPoolExecutor] = None
+        #: The fair queue in front of the grading threads (made in :meth:`start`).
+        self.queue: Optional[GradingQueue] = None
         # Sign-in limits an attacker cannot turn against a user: failures count per (id, address) pair and
         # per address; per id alone (an attacker spread over addresses) they only add a short, growing delay.
         # LAB_RATE_LIMIT_STORAGE: in this process (memory://) or shared by every process using one Redis.
@@ -245,16 +292,23 @@ class CourseService:
         self._session = sessionmaker(store.engine, expire_on_commit=False)
         token, path, new = instructor_token(self.settings.instructor_token, self.data_dir())
         self._instructor_token, self.instructor_token_file = token, path
-        self._pool = ThreadPoolExecutor(self.settings.grading_threads, thread_name_prefix="grading")
+        self.queue = self.grading_queue()
+        self.queue.start()
         print(first_start_message(path, new), file=sys.stderr, flush=True)
+
+    def grading_queue(self) -> GradingQueue:
+        """A new (not started) fair queue for the grading threads, as the settings say (one in flight per key)."""
+        st = self.settings
+        return GradingQueue(st.grading_threads, st.anonymous_grading_threads, queue_max=st.grading_queue_max,
+                            anonymous_queue_max=st.anonymous_queue_max, per_key=1)
 
     def stop(self) -> None:
         if getattr(self, "_own_executor", None) is not None:
             self._own_executor.shutdown()
             self._own_executor = None
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
+        if self.queue is not None:
+            self.queue.shutdown("the server is stopping; submit again when it is back")
+            self.queue = None
 
     def _db(self) -> Any:
         if self._session is None:
@@ -541,30 +595,153 @@ class CourseService:
         """The grader's availability (``available``, ``level``, ``required``, ``reason``) for /api/health."""
         return self.availability()
 
-    async def _grade(self, ex: Exercise, source: str, only: Optional[list[str]]) -> Report:
-        if self._pool is None:
-            raise CourseError(503, (), "the server is starting or stopping; try again", "unavailable")
-        await asyncio.to_thread(self.require_grading)  # may probe the sandbox: off the event loop
-        # Grading blocks for seconds (it waits for the sandboxed processes): a worker thread, not the loop.
+    # -- grading: the fair queue (app/course/queue.py) ------------------------------------
+    @staticmethod
+    def _grading_key(p: Principal, client: str) -> tuple[str, bool]:
+        """Who a grading counts against (one in flight each) and whether it is anonymous."""
+        if p.is_student:
+            return f"student:{p.student_id}", False
+        if p.is_instructor:
+            return "instructor", False
+        return f"client:{client}", True
+
+    def _call_grader(self, ex: Exercise, source: str, only: Optional[list[str]], time_limit: Optional[float],
+                     progress: ProgressFn) -> Report:
+        """The grader with the keyword arguments its signature takes (an injected fake may take neither)."""
+        accepts = _keywords(self.grader)
+        kwargs: dict[str, Any] = {}
+        if time_limit is not None and ("time_limit" in accepts or "*" in accepts):
+            kwargs["time_limit"] = time_limit
+        if "progress" in accepts or "*" in accepts:
+            kwargs["progress"] = progress
         try:
-            return await asyncio.wrap_future(self._pool.submit(self.grader, ex, source, only))
+            return self.grader(ex, source, only, **kwargs)
         except GradingUnavailable as exc:
             raise CourseError(503, (), f"grading is unavailable: {exc.reason}", "grading_unavailable") from None
 
-    async def run(self, exercise_id: str, source: str, p: Principal) -> dict[str, Any]:
-        """Run the checks the caller may see on ``source``; nothing is recorded."""
+    async def _queue_grading(self, kind: str, ex: Exercise, source: str, names: Optional[list[str]], due: bool,
+                             p: Principal, client: str, finish: Callable[[Report], dict[str, Any]],
+                             wait: bool) -> dict[str, Any]:
+        """Queue one grading; with ``wait`` its answer (``finish(report)`` plus ``grading``), else its state.
+
+        Anonymous gradings get LAB_ANONYMOUS_TIME_LIMIT_S (at most the exercise's limit) as the grader's
+        time limit; signed-in ones the exercise's. Refusals of the queue become 429 / 503 with Retry-After.
+        """
+        queue = self.queue
+        if queue is None:
+            raise CourseError(503, (), "the server is starting or stopping; try again", "unavailable",
+                              headers={"Retry-After": "5"})
+        checks = [c for c in ex.checks if names is None or c.name in names]
+        if checks:
+            await asyncio.to_thread(self.require_grading)  # may probe the sandbox: off the event loop
+        key, anonymous = self._grading_key(p, client)
+        own_limit = float(ex.meta.time_limit)
+        limit = min(own_limit, self.settings.anonymous_time_limit_s) if anonymous else None
+        note = None
+        if anonymous and limit is not None and limit < own_limit:
+            note = (f"anonymous runs get {limit:g} s; signed-in students get the exercise's {own_limit:g} s "
+                    "and a place ahead of anonymous runs in the queue")
+        shown = _display_names(checks, due)
+
+        def work(progress: ProgressFn) -> dict[str, Any]:
+            def seen(done: int, total: int, current: Optional[str] = None) -> None:
+                progress(done, total, shown.get(current, "a check") if current else None)
+
+            try:
+                report = (self._call_grader(ex, source, names, limit, seen) if checks
+                          else Report(ex.id, ex.meta.title, ()))
+                return finish(report)
+            except CourseError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - the grader's or the recording's fault: logged, then a 500
+                log.exception("grading %s of %s failed", kind, ex.id)
+                raise CourseError(500, (), "internal server error: the grading could not be completed; it has "
+                                           "been logged", "internal_error") from exc
+
+        try:
+            job = queue.submit(kind=kind, exercise_id=ex.id, key=key, anonymous=anonymous,
+                               time_limit_s=own_limit if limit is None else limit, checks_total=len(checks),
+                               work=work, owner=None if anonymous else key, note=note)
+        except QueueRefused as exc:
+            raise CourseError(exc.status, (), exc.message, exc.type,
+                              headers={"Retry-After": str(exc.retry_after)}) from None
+        if not wait:
+            return self._grading_view(job, queue)
+        # Grading blocks for seconds (the sandboxed processes): a grading thread, not the loop. shield: a
+        # client that goes away does not cancel the job (a submission is still recorded).
+        try:
+            body = await asyncio.shield(asyncio.wrap_future(job.future))
+        except CourseError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - e.g. the queue was shut down before the job ran
+            err = _error_view(exc)
+            raise CourseError(err["status"], (), err["message"], "unavailable") from None
+        return {**body, "grading": self._grading_info(job)}
+
+    @staticmethod
+    def _grading_info(job: GradingJob) -> dict[str, Any]:
+        """How a finished grading went through the queue (the ``grading`` member of its answer)."""
+        return {"id": job.id, "position": job.position_at_submit, "estimated_wait_s": job.wait_estimate_at_submit,
+                "waited_s": job.waited_s, "ran_s": job.ran_s, "time_limit_s": job.time_limit_s,
+                "anonymous": job.anonymous, "note": job.note}
+
+    def _grading_view(self, job: GradingJob, queue: GradingQueue) -> dict[str, Any]:
+        """A grading's state (``GET /api/gradings/{id}``): place in ``queue``, estimates, progress, outcome."""
+        st = queue.status(job)
+        out: dict[str, Any] = {"id": job.id, "kind": job.kind, "exercise_id": job.exercise_id, **st,
+                               "status_url": f"/api/gradings/{job.id}", "note": job.note, "result": None,
+                               "error": None}
+        if st["state"] in ("done", "failed"):
+            # the queue marks the job ended just before it settles the future: wait those microseconds
+            try:
+                exc = job.future.exception(timeout=10)
+            except (CancelledError, FutureTimeout) as gone:
+                exc = gone
+            if exc is None:
+                out["result"] = {**job.future.result(), "grading": self._grading_info(job)}
+            else:
+                out["error"] = _error_view(exc)
+        return out
+
+    def grading(self, grading_id: str, p: Principal) -> dict[str, Any]:
+        """The state of a grading queued by ``run``/``submit``: the caller's own (an anonymous one: whoever has
+        its id, an unguessable 128-bit value); others and gradings ended long ago are "not found"."""
+        queue = self.queue
+        job = queue.get(grading_id) if queue is not None else None
+        mine = job is not None and (job.owner is None or p.is_instructor
+                                    or (p.is_student and job.owner == f"student:{p.student_id}"))
+        if queue is None or job is None or not mine:
+            keep = queue.keep_s if queue is not None else 0
+            raise _not_found(("path", "grading_id"), f"no grading {grading_id!r} (the outcome of a grading is "
+                                                     f"kept for {keep:g} s after it ends)")
+        return self._grading_view(job, queue)
+
+    async def run(self, exercise_id: str, source: str, p: Principal, client: str = "unknown",
+                  wait: bool = True) -> dict[str, Any]:
+        """Run the checks the caller may see on ``source``; nothing is recorded.
+
+        Parameters
+        ----------
+        client
+            The caller's address (as the sign-in limits take it): anonymous callers get one run in flight each.
+        wait
+            True: the student view of the report (plus ``grading``); False: the grading's state at once.
+        """
         ex = self._exercise(exercise_id)
         with self._db()() as s:
             due = self._past_due(self._assignment_of(s, exercise_id))
         names = [c.name for c in ex.checks if c.visibility == "visible" or (c.visibility == "after_due_date" and due)]
-        if not names:
-            report = Report(ex.id, ex.meta.title, ())
-        else:
-            report = await self._grade(ex, source, names)
-        return student_report(report, due)
+        return await self._queue_grading("run", ex, source, names, due, p, client,
+                                         lambda report: student_report(report, due), wait)
 
-    async def submit(self, exercise_id: str, source: str, p: Principal) -> dict[str, Any]:
-        """Grade all checks and record the submission of a signed-in student; the student view is returned."""
+    async def submit(self, exercise_id: str, source: str, p: Principal, client: str = "unknown",
+                     wait: bool = True) -> dict[str, Any]:
+        """Grade all checks and record the submission of a signed-in student; the student view is returned
+        (``wait``; else the grading's state at once, the submission being recorded when it is graded).
+
+        The submission time is when it was sent, not when a grader became free: waiting in the queue at a
+        deadline never makes a submission late.
+        """
         if p.role == "anonymous":
             raise CourseError(401, (), "sign in to submit; anonymous runs are not recorded (use .../run)",
                               "unauthorized")
@@ -574,16 +751,21 @@ class CourseService:
         with self._db()() as s:
             a = self._assignment_of(s, exercise_id)
             self._check_limit(s, a, p.student_id, exercise_id)
+            due = self._past_due(a)
         submitted_at = self.clock()
-        report = await self._grade(ex, source, None)
-        sub_id = uuid.uuid4().hex
-        with self._db().begin() as s:
-            a = self._assignment_of(s, exercise_id)
-            self._check_limit(s, a, p.student_id, exercise_id)  # again: a parallel submission may have landed
-            s.add(SubmissionRow(id=sub_id, exercise_id=ex.id, student_id=p.student_id, submitted_at=submitted_at,
-                                graded_at=self.clock(), score=report.score, max_score=report.max_score,
-                                source=source, report=_json_report(report), origin="web"))
-        return self.get_submission(sub_id, p)
+
+        def record(report: Report) -> dict[str, Any]:
+            sub_id = uuid.uuid4().hex
+            with self._db().begin() as s:
+                a = self._assignment_of(s, exercise_id)
+                self._check_limit(s, a, p.student_id, exercise_id)  # again: a parallel submission may have landed
+                s.add(SubmissionRow(id=sub_id, exercise_id=ex.id, student_id=p.student_id,
+                                    submitted_at=submitted_at, graded_at=self.clock(), score=report.score,
+                                    max_score=report.max_score, source=source, report=_json_report(report),
+                                    origin="web"))
+            return self.get_submission(sub_id, p)
+
+        return await self._queue_grading("submission", ex, source, None, due, p, client, record, wait)
 
     @staticmethod
     def _check_limit(s: Any, a: Optional[AssignmentRow], student_id: Optional[str], exercise_id: str) -> None:

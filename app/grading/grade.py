@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Optional
 
 from app.grading.checks import run_check
 from app.grading.exercise import Exercise, load_exercise
@@ -29,7 +30,8 @@ def _fail_all(exercise: Exercise, message: str, start: float, load_error: str | 
 
 
 def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
-          time_limit: float | None = None, only: list[str] | None = None, workers: int = 2) -> Report:
+          time_limit: float | None = None, only: list[str] | None = None, workers: int = 2,
+          progress: Callable[[int, int, Optional[str]], None] | None = None) -> Report:
     """Grade ``source`` (the student's Python file as text) against an exercise.
 
     The student's code runs in separate processes (see the comment in the
@@ -44,7 +46,9 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
     no report is made, so nothing can be recorded as a score.
     ``only`` restricts grading to the checks with these names (for tests
     and for a quick "run the visible checks" button). ``workers`` groups of
-    checks run at a time.
+    checks run at a time. ``progress(done, total, name)``, if given, is
+    called as each check starts (``name``: that check) and once at the end
+    (``name`` None), from the grading threads; it must be quick and not raise.
     """
     ex = load_exercise(exercise) if isinstance(exercise, str) else exercise
     runner = runner or default_runner()
@@ -86,12 +90,27 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
                 session.close()
         return out
 
+    finished = [0]
+    finished_lock = threading.Lock()
+
+    def tell(name: Optional[str]) -> None:
+        if progress is None:
+            return
+        try:
+            progress(finished[0], len(checks), name)
+        except Exception:  # noqa: BLE001 - a display hook must never cost a grade
+            pass
+
     def run_check_safely(check: Any, session: Any) -> CheckResult:
+        tell(check.name)
         try:
             return run_one(check, session)
         except StudentCodeError as exc:
             return CheckResult(check.name, check.type, 0.0, check.points, False, str(exc), check.visibility,
                                details={"reason": exc.kind})
+        finally:
+            with finished_lock:
+                finished[0] += 1
 
     # Checks that only evaluate functions share one process, run in order; every simulating
     # check gets its own process, so a hang or crash there cannot spoil another check. The
@@ -128,6 +147,8 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
                         "the grader could not run this check (not your fault; please tell the instructor)",
                         check.visibility, details={"error": f"{type(exc).__name__}: {exc}"}))
     results = [by_name[c.name] for c in checks]
+    finished[0] = len(checks)
+    tell(None)
     return Report(ex.id, ex.meta.title, tuple(results), round(time.monotonic() - start, 3))
 
 

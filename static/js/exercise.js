@@ -101,18 +101,63 @@ function showExample(ex) {
 }
 
 // -- grading -------------------------------------------------------------------------------
+// Run and submit are queued with ?wait=false: the answer (202) is the grading's state, which the page
+// follows at its status_url (GET /api/gradings/{id}) until it is done, showing the place in the queue
+// ("position 3 in the queue, about 20 s") and, while it runs, the grader's progress if it reports any.
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+const secs = (x) => `${Math.max(1, Math.round(Number(x) || 0))} s`;
+
 function setBusy(on, label) {
   state.busy = on;
   for (const id of ["run-checks", "submit", "reset"]) $(id).disabled = on;
   $("report").setAttribute("aria-busy", on ? "true" : "false");
   document.body.dataset.grading = on ? "1" : "";
+  if (!on) delete document.body.dataset.gradingState;
   const status = $("status");
   clearInterval(state.timer);
   if (!on) return;
   const t0 = performance.now();
+  state.waitLine = `${label}…`;
   status.className = "status";
-  status.replaceChildren(el("span", { class: "spinner", "aria-hidden": "true" }), `${label}…`);
-  state.timer = setInterval(() => { status.lastChild.textContent = `${label}… ${((performance.now() - t0) / 1000).toFixed(0)} s`; }, 1000);
+  const text = el("span", { id: "status-text" }, state.waitLine);
+  status.replaceChildren(el("span", { class: "spinner", "aria-hidden": "true" }), text);
+  const tick = () => { text.textContent = `${state.waitLine} · ${((performance.now() - t0) / 1000).toFixed(0)} s so far`; };
+  state.timer = setInterval(tick, 1000);
+  state.tick = tick;
+}
+
+/** The status line for a grading's state: its place in the queue, or what it is doing. */
+function waitLine(g) {
+  if (g.state === "queued") {
+    const about = g.estimated_wait_s > 0 ? `, about ${secs(g.estimated_wait_s)}` : "";
+    return `Waiting: position ${g.position} in the queue${about}`;
+  }
+  const p = g.progress;
+  if (p && p.current) return `Running check ${Math.min(p.done + 1, p.total)} of ${p.total}: ${p.current}`;
+  if (p && p.total) return `Running: ${p.done} of ${p.total} checks done`;
+  const what = g.checks ? `${g.checks} check${g.checks === 1 ? "" : "s"}` : "the checks";
+  return g.estimated_left_s > 0 ? `Running ${what}, about ${secs(g.estimated_left_s)} left` : `Running ${what}`;
+}
+
+function showWait(g) {
+  state.waitLine = waitLine(g);
+  document.body.dataset.gradingState = g.state;
+  if (state.tick) state.tick();
+}
+
+/** Queue a grading and follow it until it has ended; its result (what the synchronous call answers). */
+async function queued(url, source) {
+  let g = await request("POST", `${url}?wait=false`, { source });
+  for (;;) {
+    if (g.state === "done") return g.result;
+    if (g.state === "failed") {
+      const e = g.error || { status: 500, message: "the grading failed" };
+      throw new ApiError(e.status, e.message, e.detail);
+    }
+    showWait(g);
+    await sleep(g.state === "queued" ? 1000 : 500);
+    g = await getJSON(g.status_url);
+  }
 }
 
 function showActionError(html) {
@@ -137,15 +182,18 @@ async function grade(mode) {
   setBusy(true, mode === "run" ? "Running the visible checks" : "Grading your submission");
   try {
     let report, meta = null;
+    const base = `/api/exercises/${encodeURIComponent(exerciseId)}`;
     if (mode === "run") {
-      report = await request("POST", `/api/exercises/${encodeURIComponent(exerciseId)}/run`, { source });
+      report = await queued(`${base}/run`, source);
       report = report.report || report;
     } else {
-      const sub = await request("POST", `/api/exercises/${encodeURIComponent(exerciseId)}/submissions`, { source });
+      const sub = await queued(`${base}/submissions`, source);
       report = sub.report;
       meta = sub;
     }
     await showReport(report, { mode, meta });
+    const note = (report.grading || (meta && meta.grading) || {}).note;
+    if (note) $("report").prepend(el("p", { class: "muted small", id: "grading-note" }, `Time limit: ${note}.`));
     $("status").className = "status ok";
     $("status").textContent = mode === "run" ? "Visible checks done (not recorded)." : "Submitted and graded.";
     if (mode === "submit") loadSubmissions();
