@@ -61,7 +61,8 @@ def expected() -> dict[str, dict]:
     """source -> grade() report of that source, graded in this process's own way (grading is deterministic)."""
     out = {src: comparable(grade(EX, src).to_dict()) for src in KINDS}
     scores = sorted({r["score"] for r in out.values()})
-    assert scores == [0.0, 6.0, 8.0], scores  # full marks, partial credit and zero all occur
+    # full marks, partial credit and zero all occur
+    assert scores[0] == 0.0 and scores[-1] == 8.0 and any(0.0 < x < 8.0 for x in scores), scores
     return out
 
 

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal, Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from app.grading.expr import evaluate
+from app.grading.expr import Term, evaluate
 from app.grading.report import CheckResult
 from app.grading.runner import STUDENT_ERROR_NAMES, Session, StudentCodeError
 from app.sim.simulator import SimResult
@@ -51,6 +51,18 @@ class TermSpec(_Spec):
     expr: str = Field(description="the term as a formula of the state names and parameters")
     part: Literal["alpha", "beta", "value"] = "value"
     in_model: bool = Field(True, description="False for a plausible wrong term the model does not have")
+    variant_of: Optional[str] = Field(None, description="for a wrong term: the model term it is a wrong form of "
+                                                        "(costs that term's credit only)")
+
+    @model_validator(mode="after")
+    def _variant_is_wrong(self) -> "TermSpec":
+        if self.variant_of is not None and self.in_model:
+            raise ValueError(f"term {self.name!r}: variant_of is for wrong terms (in_model = false)")
+        return self
+
+    def term(self) -> Term:
+        """The evaluator's :class:`~app.grading.expr.Term`."""
+        return Term(self.name, self.expr, self.in_model, self.variant_of)
 
 
 class RunCase(_Spec):

@@ -14,7 +14,7 @@ import time
 from typing import TYPE_CHECKING, Annotated, Any, Callable, Literal, Optional, Union
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from app.dynamics import get_model
 from app.grading.check_base import (Context, Range, RunCase, TermSpec, _at, _Check, _fail, _fmt, _plot,
@@ -26,7 +26,7 @@ from app.grading.checks_lyapunov import (LYAPUNOV_CHECK_TYPES, LyapunovControlLa
                                          LyapunovConvergesCheck, LyapunovDecreaseCheck, LyapunovPositiveCheck,
                                          LyapunovRateCheck, LyapunovRunsCheck)
 from app.grading.controllers import StudentControlLaw, StudentPartitioned
-from app.grading.expr import Term, diagnose_terms, evaluate
+from app.grading.expr import Term, diagnose_terms, evaluate, fit_factors, fit_terms
 from app.grading.references import REFERENCES, simulate_trusted
 from app.grading.report import CheckResult
 from app.grading.runner import Session, StudentCodeError
@@ -115,6 +115,19 @@ class ExpressionCheck(_Check):
     cases: list[dict[str, float]] = Field(min_length=1)
     rtol: float = 1e-3
     atol: float = 1e-9
+    factors: list[TermSpec] = Field(
+        default_factory=list, description="the closed form as a product of factors (wrong forms with in_model = "
+                                          "false); with them a wrong answer earns a share per right factor")
+    probe_ranges: dict[str, Range] = Field(default_factory=dict,
+                                           description="where the factors are probed: a range for every argument")
+    probes: int = Field(16, ge=4, le=200)
+
+    @model_validator(mode="after")
+    def _probes_cover_args(self) -> "ExpressionCheck":
+        missing = [a for a in self.args if self.factors and a not in self.probe_ranges]
+        if missing:
+            raise ValueError(f"factors need probe_ranges for every argument; missing {', '.join(missing)}")
+        return self
 
     def uses(self) -> list[str]:
         return [self.function]
@@ -162,11 +175,20 @@ class PredicateCheck(_Check):
     type: Literal["predicate"]
     function: str
     args: list[str]
-    truth: str = Field(description="formula; the right answer is True where it is > 0")
+    truth: str = Field("", description="formula; the right answer is True where it is > 0 (or give conditions)")
+    conditions: list[TermSpec] = Field(
+        default_factory=list, description="the design is valid where every condition's formula is > 0; each "
+                                          "condition the student gets right earns its share of the points")
     params: dict[str, float] = Field(default_factory=dict)
     points_at: list[dict[str, float]] = Field(default_factory=list, description="states always asked about")
     ranges: dict[str, Range] = Field(default_factory=dict)
     samples: int = Field(20, ge=0, le=500)
+
+    @model_validator(mode="after")
+    def _truth_or_conditions(self) -> "PredicateCheck":
+        if not self.truth and not self.conditions:
+            raise ValueError("a predicate check needs truth or conditions")
+        return self
 
     def uses(self) -> list[str]:
         return [self.function]
@@ -216,7 +238,7 @@ def _run_alpha_beta(check: AlphaBetaModelCheck, ctx: Context) -> CheckResult:
         where = _at(names, samples, i)
         explained = None
         if n == 1:
-            terms = [Term(tt.name, tt.expr, tt.in_model) for tt in check.terms if tt.part == part]
+            terms = [tt.term() for tt in check.terms if tt.part == part]
             if terms:
                 basis = np.column_stack([np.broadcast_to(evaluate(tt.expr, variables), (check.samples,))
                                          for tt in terms])
@@ -459,7 +481,16 @@ def _run_expression(check: ExpressionCheck, ctx: Context) -> CheckResult:
             # how far off and in which direction, not the number itself (that would be an answer key)
             notes.append(f"{check.function}({shown}) = {value:.6g}: {_how_far_off(value, expected)}")
     passed = sum(rows)
-    if passed < len(rows) and len(ratios) == len(rows) and np.ptp(ratios) < 1e-3 * max(1.0, abs(ratios[0])):
+    share = passed / len(rows)
+    fit = _expression_factors(check, ctx) if passed < len(rows) and check.factors else None
+    if check.factors and passed < len(rows):
+        # Partial credit per factor of the closed form; an answer the factors cannot explain earns
+        # nothing (credit per case would pay for numbers fitted to the cases shown).
+        share = fit.share if fit is not None else 0.0
+        if fit is not None:
+            n_model = sum(1 for f in check.factors if f.in_model)
+            notes.insert(0, "; ".join(fit.notes) + f" ({n_model - len(fit.wrong)} of {n_model} factors right)")
+    elif passed < len(rows) and len(ratios) == len(rows) and np.ptp(ratios) < 1e-3 * max(1.0, abs(ratios[0])):
         r = ratios[0]
         if abs(r) < 1e-3:
             hint = "your answer is zero everywhere, but the simulated arm does rest with an error"
@@ -471,8 +502,19 @@ def _run_expression(check: ExpressionCheck, ctx: Context) -> CheckResult:
     ok = passed == len(rows)
     msg = (f"matches the simulated steady-state error in all {len(rows)} cases (rtol {check.rtol:g})." if ok
            else "\n".join(notes))
-    return CheckResult(check.name, check.type, round(check.points * passed / len(rows), 6), check.points, ok, msg,
-                       check.visibility, details={"cases": len(rows)})
+    return CheckResult(check.name, check.type, round(check.points * share, 6), check.points, ok, msg,
+                       check.visibility, details={"cases": len(rows), "wrong_factors": fit.wrong if fit else None})
+
+
+def _expression_factors(check: ExpressionCheck, ctx: Context) -> Any:
+    """The student's formula at probe states, explained factor by factor (:func:`fit_factors`)."""
+    probe = _sample(check.probe_ranges, [], check.probes, ctx.rng, {})
+    got = np.array([float(ctx.session.call(check.function, *[probe[a][i] for a in check.args], expect_shape=(),
+                                           timeout=ctx.left())) for i in range(check.probes)])
+    values = [evaluate(f.expr, probe) for f in check.factors]
+    truth = np.prod([np.broadcast_to(v, (check.probes,)) for f, v in zip(check.factors, values) if f.in_model],
+                    axis=0)
+    return fit_factors(got, truth, [f.term() for f in check.factors], values, "your answer")
 
 
 def _run_argmax(check: ArgmaxCheck, ctx: Context) -> CheckResult:
@@ -501,16 +543,23 @@ def _run_closed_loop(check: ClosedLoopOdeCheck, ctx: Context) -> CheckResult:
     if not np.any(bad):
         return CheckResult(check.name, check.type, check.points, check.points, True,
                            f"matches the closed-loop dynamics at {check.samples} sampled states.", check.visibility)
-    terms = [Term(t.name, t.expr, t.in_model) for t in check.terms]
-    explained = None
+    terms = [t.term() for t in check.terms]
+    fit = None
     if terms:
         basis = np.column_stack([np.broadcast_to(evaluate(t.expr, samples), (check.samples,)) for t in terms])
-        explained = diagnose_terms(got - truth, basis, terms, "your thdd", float(np.max(np.abs(truth))) + 1.0)
+        fit = fit_terms(got - truth, basis, terms, "your thdd", float(np.max(np.abs(truth))) + 1.0)
     i = int(np.argmax(err))
-    head = "; ".join(explained) if explained else "your closed-loop acceleration does not match"
-    msg = (f"{head}: at {_at(check.args, samples, i)} you give {got[i]:.6g}, the closed loop has {truth[i]:.6g} "
+    # Partial credit per term, as a teacher marks a derivation: each right term of the closed loop
+    # earns its share; a difference no combination of the listed terms explains earns nothing.
+    share = fit.share if fit is not None else 0.0
+    head = "; ".join(fit.notes) if fit is not None else "your closed-loop acceleration does not match"
+    if fit is not None:
+        n_model = sum(1 for t in terms if t.in_model)
+        head += f" ({n_model - len(fit.wrong)} of {n_model} terms right)"
+    msg = (f"{head}: at {_at(check.args, samples, i)} you give {got[i]:.6g}, {_how_far_off(got[i], truth[i])} "
            f"({int(bad.sum())} of {check.samples} states differ)")
-    return CheckResult(check.name, check.type, 0.0, check.points, False, msg, check.visibility)
+    return CheckResult(check.name, check.type, round(share * check.points, 6), check.points, False, msg,
+                       check.visibility, details={"wrong_terms": fit.wrong if fit is not None else None})
 
 
 def _run_predicate(check: PredicateCheck, ctx: Context) -> CheckResult:
@@ -520,20 +569,38 @@ def _run_predicate(check: PredicateCheck, ctx: Context) -> CheckResult:
         for k in check.args:
             pts[k] = list(pts[k]) + drawn[k].tolist()
     values = {k: np.array(v, dtype=float) for k, v in pts.items()}
-    truth = evaluate(check.truth, {**check.params, **values}) > 0
-    wrong = []
-    for i in range(len(truth)):
-        ans = bool(float(ctx.session.call(check.function, *[values[a][i] for a in check.args], expect_shape=(),
-                                          timeout=ctx.left())) != 0.0)
-        if ans != bool(truth[i]):
-            wrong.append((i, ans))
-    if not wrong:
+    variables = {**check.params, **values}
+    n_states = len(values[check.args[0]])
+    held = np.array([np.broadcast_to(evaluate(c.expr, variables) > 0, (n_states,)) for c in check.conditions])
+    truth = (held.all(axis=0) if check.conditions
+             else np.broadcast_to(evaluate(check.truth, variables) > 0, (n_states,)))
+    answers = np.array([float(ctx.session.call(check.function, *[values[a][i] for a in check.args],
+                                               expect_shape=(), timeout=ctx.left())) != 0.0
+                        for i in range(n_states)])
+    wrong = np.flatnonzero(answers != truth)
+    if wrong.size == 0:
         return CheckResult(check.name, check.type, check.points, check.points, True,
-                           f"right at all {len(truth)} states asked about.", check.visibility)
-    i, ans = wrong[0]
-    msg = (f"at {_at(check.args, values, i)} you answer {'valid' if ans else 'not valid'}, but the design is "
-           f"{'valid' if truth[i] else 'not valid'} there ({len(wrong)} of {len(truth)} answers wrong)")
-    return CheckResult(check.name, check.type, 0.0, check.points, False, msg, check.visibility)
+                           f"right at all {n_states} states asked about.", check.visibility)
+    i = int(wrong[0])
+    msg = (f"at {_at(check.args, values, i)} you answer {'valid' if answers[i] else 'not valid'}, but the design is "
+           f"{'valid' if truth[i] else 'not valid'} there ({wrong.size} of {n_states} answers wrong)")
+    share, missed = 0.0, []
+    if check.conditions:
+        # A condition is judged where every other condition holds, so that there the right answer is the
+        # condition itself; right there everywhere, it earns its share (partial credit per term).
+        for k, cond in enumerate(check.conditions):
+            probe = np.delete(held, k, axis=0).all(axis=0)
+            if np.any(answers[probe] != truth[probe]):
+                missed.append(cond.name)
+        n = len(check.conditions)
+        share = (n - len(missed)) / n
+        if not missed:
+            share = (n - 1) / n  # every condition right where it is alone, wrong where several fail at once
+        right = [c.name for c in check.conditions if c.name not in missed]
+        msg += ("; your answer misses the condition " + " and ".join(missed) if missed else "")
+        msg += ("; right about " + " and ".join(right) if right else "")
+    return CheckResult(check.name, check.type, round(share * check.points, 6), check.points, False, msg,
+                       check.visibility, details={"missed_conditions": missed})
 
 
 #: type -> implementation
