@@ -29,7 +29,7 @@ from app.store.course_models import (ApiTokenRow, AssignmentRow, CourseJobRow, S
 from test_api_support import ROOT, client_for, fresh_schema, postgres_url_or_skip, settings_for
 
 EX = "exercise_10_10"  # 12 points: 4 + 2 + 4 visible, 2 hidden
-EX2 = "exercise_10_1"  # 12 points
+EX2 = "exercise_10_1"  # 14 points
 GAINS = "gains are critically damped with stiffness 20"
 HIDDEN = "closed loop on another trajectory"
 SECRET = "SECRET-HIDDEN-PARAM-4711"
@@ -532,8 +532,8 @@ def test_gradebook_csv_cell_by_cell(course, roster):
             assert float(row[f"{aid}:score"]) == pytest.approx(max(0.0, raw - pen)), (sid, aid)
             assert float(row[f"{aid}:max_score"]) == pytest.approx(mx), (sid, aid)
         assert float(row["total"]) == pytest.approx(total)
-    # spot values: s1 hw1 = EX late half a day (12 - 1.2 = 10.8 > 6) + EX2 9 on time
-    assert (float(rows["s1"]["hw1:raw_score"]), float(rows["s1"]["hw1:score"])) == (21.0, pytest.approx(19.8))
+    # spot values: s1 hw1 = EX late half a day (12 - 1.2 = 10.8 > 6) + EX2 0.75 x 14 = 10.5 on time
+    assert (float(rows["s1"]["hw1:raw_score"]), float(rows["s1"]["hw1:score"])) == (22.5, pytest.approx(21.3))
     # one assignment: exactly the import columns
     one = inst.get("/api/instructor/gradebook.csv?assignment=hw2")
     assert one.headers["content-type"].startswith("text/csv")
@@ -541,7 +541,7 @@ def test_gradebook_csv_cell_by_cell(course, roster):
     assert lines[0] == ["student_id", "last_name", "first_name", "email", "raw_score", "late_submission_penalty",
                         "score", "max_score"]
     s1row = next(r for r in lines[1:] if r[0] == "s1")
-    assert s1row[4:] == ["6.0", "6.0", "0.0", "12.0"]  # last counts: 6 raw, 3 days x 0.25 x 12 capped at 6
+    assert s1row[4:] == ["7.0", "7.0", "0.0", "14.0"]  # last counts: 7 raw, 3 days x 0.25 x 14 capped at 7
     assert inst.get("/api/instructor/gradebook.csv?assignment=nope").status_code == 404
 
 

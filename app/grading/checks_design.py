@@ -137,6 +137,8 @@ class UpdateRateCheck(_Check):
     kv: float = Field(20.0, gt=0)
     factor: float = Field(4.0, gt=1, description="a rate this many times lower must fail the tolerance")
     cases: list[RateCase] = Field(min_length=1)
+    all_cases: bool = Field(False, description="points only if every case is right: for cases spread so widely "
+                                               "that only a rate that follows speed and tolerance meets them all")
 
     def uses(self) -> list[str]:
         return [self.function]
@@ -617,7 +619,32 @@ def _run_update_rate(check: UpdateRateCheck, ctx: Any) -> CheckResult:
                      f"slower ({slower:.4g} Hz) would not do ({d_slow:.3g} {unit})")
     if plot is not None:
         plot.pop("_ok", None)
-    return _result(check, passed / len(check.cases), "\n".join(notes), plot, cases=details)
+    share = passed / len(check.cases)
+    if check.all_cases and passed < len(check.cases):
+        share = 0.0
+        notes.insert(0, _rate_dependence(check, [d.get("rate", math.nan) for d in details]))
+    return _result(check, share, "\n".join(notes), plot, cases=details)
+
+
+def _rate_dependence(check: UpdateRateCheck, rates: list[float]) -> str:
+    """Name what the student's rate ignores: the speed, the tolerance or both (cases must vary them)."""
+    speeds = [c.speed for c in check.cases]
+    tols = [c.tolerance for c in check.cases]
+
+    def ignores(var: list[float], other: list[float]) -> bool:
+        pairs = [(i, j) for i in range(len(var)) for j in range(i) if other[i] == other[j] and var[i] != var[j]]
+        return bool(pairs) and all(math.isclose(rates[i], rates[j], rel_tol=1e-9) for i, j in pairs)
+
+    if len(set(rates)) == 1:
+        why = "your rate is the same for every speed and tolerance"
+    elif ignores(tols, speeds):
+        why = "your rate does not change with the tolerance"
+    elif ignores(speeds, tols):
+        why = "your rate does not change with the speed"
+    else:
+        why = "your rate does not follow the speed and the tolerance closely enough"
+    return (f"{why}: the rate needed grows with the speed and falls as the tolerance widens, over a range "
+            f"wider than the factor {check.factor:g} this check allows, so no points here until every case is met")
 
 
 # -- plausibility_answer ----------------------------------------------------------------------------------
