@@ -37,6 +37,7 @@ __all__ = [
     "InputError",
     "DomainError",
     "SingularMassMatrix",
+    "RunawayMotion",
     "ModelParams",
     "Model",
     "Arm",
@@ -63,6 +64,10 @@ class DomainError(DynamicsError):
 
 class SingularMassMatrix(DomainError):
     """M(q) is singular or not positive definite, so the plant cannot be accelerated."""
+
+
+class RunawayMotion(DomainError):
+    """The state grew so large (an unstable closed loop) that the plant's forces overflow."""
 
 
 def as_vector(x: Any, n: int, name: str) -> np.ndarray:
@@ -214,6 +219,12 @@ class Model(ABC):
     def solve_mass(self, q: np.ndarray, qd: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """M(q)^-1 rhs, refusing a singular or non-positive-definite M."""
         m = self.mass_matrix(q, qd)
+        scale = float(np.max(np.abs(m))) if np.all(np.isfinite(m)) else np.nan
+        if not np.all(np.isfinite(rhs)) or (scale > 0 and float(np.max(np.abs(rhs))) > 1e12 * scale):
+            # Not a fault of M: the state has run away (an unstable loop), so the forces overflow.
+            speed = ", ".join(f"{v:.3g}" for v in qd)
+            raise RunawayMotion(f"{self.name}: the motion ran away (velocity qd = [{speed}]), so the forces "
+                                "overflow; the closed loop is unstable", q, qd)
         if self.n == 1:
             if not m[0, 0] > 1e-12 * max(1.0, abs(float(np.max(np.abs(rhs))))) or not np.isfinite(m[0, 0]):
                 raise SingularMassMatrix(

@@ -63,7 +63,8 @@ LawName = Literal["exercise_10_11", "exercise_10_12", "exercise_10_13", "exercis
 
 
 # -- the trusted laws ---------------------------------------------------------------------------
-#: A law: (plant, estimate, kp, kv, q_goal) -> (tau(q, qd), [(term name, term(q, qd), in the law?)])
+#: A law: (plant, estimate, kp, kv, q_goal) -> (tau(q, qd), [(term name, term(q, qd), in the law?[, the law's
+#: term it is a wrong form of])])
 LawBuilder = Callable[[Model, Model, np.ndarray, np.ndarray, np.ndarray],
                       tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], list[tuple[str, Callable, bool]]]]
 
@@ -116,12 +117,21 @@ def _law_10_16(plant: Model, est: Model, kp: np.ndarray, kv: np.ndarray, goal: n
     terms = [("J^T K_p dX", lambda q, qd: plant.jacobian(q).T @ (kp * (chi_d - plant.tool_pose(q))), True),
              ("-J^T K_v J thd", lambda q, qd: -plant.jacobian(q).T @ (kv * (plant.jacobian(q) @ qd)), True),
              ("G(Theta)", lambda q, qd: plant.gravity(q), True),
-             ("-K_v thd (joint-space damping)", lambda q, qd: -kv * qd, False)]
+             # wrong forms: joint-space damping, and the inverse Jacobian in place of its transpose
+             # (-J^-1 K_v J thd is -K_v thd when K_v is a multiple of I, so it needs no term of its own)
+             ("-K_v thd (joint-space damping)", lambda q, qd: -kv * qd, False, "-J^T K_v J thd"),
+             ("J^-1 K_p dX (the inverse Jacobian)",
+              lambda q, qd: _inverse_jacobian(plant, q, kp * (chi_d - plant.tool_pose(q))), False, "J^T K_p dX")]
     return _sum(terms), terms
 
 
+def _inverse_jacobian(plant: Model, q: np.ndarray, force: np.ndarray) -> np.ndarray:
+    """J(q)^-1 force, or least squares where J is singular (only used to name a student's slip)."""
+    return np.linalg.lstsq(plant.jacobian(q), force, rcond=None)[0]
+
+
 def _sum(terms: list[tuple[str, Callable, bool]]) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    parts = [f for _, f, inside in terms if inside]
+    parts = [f for _, f, inside, *_ in terms if inside]
     return lambda q, qd: sum(f(q, qd) for f in parts)
 
 
@@ -336,8 +346,8 @@ def _run_control_law(check: LyapunovControlLawCheck, ctx: "Context") -> CheckRes
     if not bad.any():
         return CheckResult(check.name, check.type, check.points, check.points, True,
                            f"control() equals the law of {law} at {check.samples} sampled states.", check.visibility)
-    terms = [Term(name, "0", inside) for name, _, inside in s.terms]
-    basis = np.column_stack([np.concatenate([f(x[:n], x[n:]) for x in xs]) for _, f, _ in s.terms])
+    terms = [Term(name, "0", inside, *variant) for name, _, inside, *variant in s.terms]
+    basis = np.column_stack([np.concatenate([f(x[:n], x[n:]) for x in xs]) for _, f, *_ in s.terms])
     explained = diagnose_terms((got - need).reshape(-1), basis, terms, "your law",
                                float(np.max(np.abs(need))) + 1.0)
     i = int(np.argmax(err / np.maximum(bound, 1e-300)))
