@@ -1,0 +1,26 @@
+"""Wrong on purpose: the Cartesian damping enters with a plus sign, +J^T Kv J Theta-dot, so it pumps energy in."""
+
+import numpy as np
+
+from lab import TwoLinkArm
+
+arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
+X_D = np.array([0.5, 0.4])
+KP = np.array([300.0, 300.0])
+KV = np.array([30.0, 30.0])
+
+
+def control(t, q, qd, q_d, qd_d, qdd_d):
+    j = arm.jacobian(q)
+    dx = X_D - arm.tool_pose(q)
+    return j.T @ (KP * dx + KV * (j @ qd)) + arm.gravity(q)
+
+
+def v(q, qd):
+    dx = X_D - arm.tool_pose(q)
+    return 0.5 * qd @ arm.mass_matrix(q) @ qd + 0.5 * dx @ (KP * dx)
+
+
+def vdot(q, qd):
+    xd = arm.jacobian(q) @ qd
+    return -xd @ (KV * xd)

@@ -1,0 +1,24 @@
+"""Wrong: the model-based part leaves out V(q, qd), the centrifugal and Coriolis torques, so fast moves are not linearized."""
+
+import numpy as np
+
+from lab import ThreeLinkArm
+
+arm = ThreeLinkArm()
+KP = np.full(3, 100.0)
+KV = 2.0 * np.sqrt(KP)
+
+
+def configure(payload_mass):
+    global arm
+    arm = ThreeLinkArm(payload_mass=float(payload_mass))
+    return arm.params.payload_mass
+
+
+def gains():
+    return KP, KV
+
+
+def control(t, q, qd, q_d, qd_d, qdd_d):
+    tau_p = qdd_d + KV * (qd_d - qd) + KP * (q_d - q)
+    return arm.mass_matrix(q) @ tau_p + arm.gravity(q) + arm.friction(q, qd)
