@@ -86,3 +86,12 @@ def test_an_installed_app_package_in_site_packages_is_covered(tmp_path):
     assert args[i - 1] == "--tmpfs" and args.index(str(site)) < i  # the empty directory goes over the bind
     assert "--remount-ro" in args and args[args.index("--remount-ro") + 1] == covered
     assert not any(a.endswith(os.sep + "app") and a != covered for a in args if a.startswith("/")), args
+
+
+@pytest.mark.parametrize("source,words", [
+    ("open('/srv/course/solutions/exercise_10_10.py').read()\n", "the solutions and the checks are not in its sandbox"),
+    ("from lab import get_model\n", "the package 'lab' has Arm"),
+])
+def test_what_is_missing_from_the_sandbox_is_explained(source, words):
+    report = grade("exercise_10_10", source)
+    assert report.score == 0.0 and words in report.load_problem(), report.load_problem()

@@ -13,10 +13,11 @@ So the modules here import only each other, relatively (they must work under eit
 numpy and pydantic. The server uses the same classes as ``app.arms`` / ``app.dynamics``.
 """
 
-from .base import Arm, DomainError, DynamicsError, InputError, Model, ModelParams, SingularMassMatrix, as_vector
+from .base import (Arm, DomainError, DynamicsError, InputError, Model, ModelParams, RunawayMotion, SingularMassMatrix,
+                   as_vector)
 from .one_link import OneLinkArm
 from .three_link import ThreeLinkArm
 from .two_link import TwoLinkArm
 
-__all__ = ["Arm", "DomainError", "DynamicsError", "InputError", "Model", "ModelParams", "SingularMassMatrix",
-           "as_vector", "OneLinkArm", "TwoLinkArm", "ThreeLinkArm"]
+__all__ = ["Arm", "DomainError", "DynamicsError", "InputError", "Model", "ModelParams", "RunawayMotion",
+           "SingularMassMatrix", "as_vector", "OneLinkArm", "TwoLinkArm", "ThreeLinkArm"]

@@ -162,6 +162,17 @@ class _ServerCodeFinder:
         return None
 
 
+def _hint(exc):
+    """Why a file or a name a submission reached for is not there (the sandbox holds only the submission)."""
+    if isinstance(exc, OSError) and getattr(exc, "filename", None):
+        return (" (a submission runs on its own: the course's files, the solutions and the checks are not in "
+                "its sandbox; only numpy, scipy, math and the package 'lab' are)")
+    if isinstance(exc, ImportError) and getattr(exc, "name", None) == "lab" and "lab" in sys.modules:
+        names = getattr(sys.modules["lab"], "__all__", ())
+        return " (the package 'lab' has %s)" % ", ".join(names) if names else ""
+    return ""
+
+
 def main():
     opts = _parse_argv(sys.argv[1:])
     mm, req_bell, resp_bell = _setup(opts)
@@ -274,7 +285,7 @@ def main():
         # Keep only the student's frames: ours are noise to them.
         tb.stack = traceback.StackSummary.from_list(frames)
         text = "".join(tb.format())
-        return {"kind": kind, "type": type(exc).__name__, "message": str(exc)[:2000],
+        return {"kind": kind, "type": type(exc).__name__, "message": (str(exc) + _hint(exc))[:2000],
                 "traceback": text[-8000:], "line": line}
 
     mv[OFF_BOOT:OFF_BOOT + 4].cast("I")[0] = BOOT_MAGIC
