@@ -21,6 +21,7 @@ SUBMISSIONS = ROOT / "tests" / "submissions"
 #: exercise -> {wrong submission: (checks that must fail, expected words in the first failing message)}
 WRONG = {
     "exercise_10_1": {
+        "overfit_clipped_velocity.py": (["alpha and beta at more states (hidden)"], "beta does not match the model's V + G + F"),
         "missing_thd_squared.py": (["alpha and beta cancel the model", "closed loop is critically damped (simulated)"], "beta misses the term 3 thd^2"),
         "underdamped_gains.py": (["gains are critically damped with k_CL = 10",
                                   "closed loop is critically damped (simulated)"], "damping ratio"),
@@ -35,6 +36,7 @@ WRONG = {
                                        "alpha misses the term 1 (the constant inertia)"),
     },
     "exercise_10_2": {
+        "overfit_saturated_cubic.py": (["alpha and beta at more states (hidden)"], "beta does not match the model's V + G + F"),
         "missing_load.py": (["alpha and beta cancel the model", "closed loop is critically damped (simulated)"], "misses the term 5 (the constant load)"),
         "wrong_sign_cubic.py": (["alpha and beta cancel the model", "closed loop is critically damped (simulated)"], "-13 thd^3 with the wrong sign"),
         "unit_alpha.py": (["alpha and beta cancel the model", "closed loop is critically damped (simulated)"],
@@ -48,6 +50,7 @@ WRONG = {
                               "closed loop is critically damped (simulated)"], "needs kp = 10"),
     },
     "exercise_10_10": {
+        "overfit_clipped_position.py": (["closed loop on another trajectory"], "leaves the critically damped response"),
         "constant_wrong_sign.py": (["alpha and beta cancel the model", "closed loop is critically damped (simulated)"], "-12 (the constant force) with the wrong sign"),
         "stiffness_on_plant.py": (["gains are critically damped with stiffness 20",
                                    "closed loop is critically damped (simulated)"], "needs kp = 20"),
@@ -118,6 +121,7 @@ WRONG = {
                                     "steady-state error at other arms and gains"], "it has the wrong sign"),
     },
     "exercise_10_18": {
+        "overfit_clipped_state.py": (["closed-loop acceleration at more states"], "does not match"),
         "ideal_error_equation.py": (["closed-loop acceleration matches the true closed loop"],
                                     "misses the term sin(theta)/m"),
         "forgot_division_by_m.py": (["closed-loop acceleration matches the true closed loop"],
@@ -159,6 +163,7 @@ WRONG = {
                                            "beta does not match the model's V + G + F"),
     },
     "exercise_10_7": {
+        "overfit_default_numbers.py": (["alpha and beta with other masses and springs", "decoupled with other masses and springs"], "alpha does not match the model's M"),
         "no_coupling_spring.py": (["alpha and beta cancel the model", "errors decay critically damped and decoupled"],
                                   "beta does not match the model's V + G + F"),
         "pd_only.py": (["alpha and beta cancel the model", "errors decay critically damped and decoupled"],
@@ -181,6 +186,7 @@ WRONG = {
                                     "beta does not match the model's V + G + F"),
     },
     "exercise_10_11": {
+        "overfit_clipped_velocity_v.py": (["v never rises along runs of the closed loop", "vdot <= 0 at more states (hidden)"], "your v increases"),
         "v_position_only.py": (["v = 0 at the equilibrium and v > 0 elsewhere",
                                 "vdot <= 0 along the closed loop (sampled states)",
                                 "vdot <= 0 at more states (hidden)"],
@@ -221,6 +227,7 @@ WRONG = {
                                "your v increases"),
     },
     "exercise_10_12": {
+        "overfit_gravity_in_box.py": (["control() is the law at states outside the visible box (hidden)"], "control() is not the law of Exercise 10.12"),
         "estimate_kinetic_energy.py": (["vdot <= 0 along the closed loop (sampled states)",
                                         "vdot <= 0 at more states (hidden)",
                                         "vdot() is the rate of v along the closed loop"],
@@ -253,6 +260,7 @@ WRONG = {
                                       "v must be positive at every state but the equilibrium"),
     },
     "exercise_10_13": {
+        "overfit_clipped_angle_v.py": (["vdot <= 0 at more states (hidden)"], "your v increases"),
         "energy_v_of_example_10_6.py": (["vdot <= 0 along the closed loop (sampled states)",
                                          "vdot <= 0 at more states (hidden)",
                                          "vdot() is the rate of v along the closed loop"],
@@ -287,6 +295,7 @@ WRONG = {
                              "M(Theta) K_p E multiplied by 0.28"),
     },
     "exercise_10_14": {
+        "overfit_gravity_near_equilibrium.py": (["control() is the law at states outside the visible box (hidden)"], "control() is not the law of Exercise 10.14"),
         "gravity_only_inside_visible_box.py": (["control() is the law at states outside the visible box (hidden)"],
                                                "control() is not the law of Exercise 10.14"),
         "unit_mass_v_of_10_13.py": (["vdot <= 0 along the closed loop (sampled states)",
@@ -321,6 +330,7 @@ WRONG = {
                                       "v must be positive at every state but the equilibrium"),
     },
     "exercise_10_16": {
+        "overfit_gravity_near_goal.py": (["rest at the equilibrium from another start (hidden)", "control() is the law at states outside the visible box (hidden)"], "control() is not the law of Exercise 10.16"),
         "inverse_jacobian_law.py": (["control() is the law of Exercise 10.16",
                                      "control() is the law at states outside the visible box (hidden)"],
             "J^-1 K_p dX (the inverse Jacobian) where it should have J^T K_p dX"),
@@ -394,6 +404,7 @@ WRONG = {
                                    "this is J transposed"),
     },
     "exercise_10_5": {
+        "overfit_unit_lengths.py": (["alpha and beta for other parameter values", "errors critically damped for other parameter values (simulated)"], "alpha does not match the model's M"),
         "says_real_system.py": (["could these equations be a real system?"], "they cannot: they fail a structural test"),
         "symmetrized_alpha.py": (["alpha and beta cancel the given equations",
                                   "errors critically damped along trajectories (simulated)",
@@ -419,6 +430,7 @@ WRONG = {
                                 "alpha does not match the model's M"),
     },
     "exercise_10_8": {
+        "overfit_rate_table.py": (["update rate at other speeds and tolerances"], "update the model more often"),
         "missing_inertia_part.py": (["d tau / d Theta matches numerical differentiation",
                                      "d tau / d Theta for another arm"], "S misses the term dM/dTheta tau'"),
         "transposed.py": (["d tau / d Theta matches numerical differentiation", "d tau / d Theta for another arm"],
@@ -447,6 +459,7 @@ WRONG = {
                                       "d tau / d Theta for another arm"], "S misses the term dV/dTheta"),
     },
     "exercise_10_9": {
+        "overfit_default_arm.py": (["d tau / d Theta (Cartesian form) for another arm"], "your S ="),
         "joint_form.py": (["d tau / d Theta (Cartesian form) matches numerical differentiation",
                            "d tau / d Theta (Cartesian form) for another arm"], "this is the joint-form sensitivity"),
         "missing_jdot_part.py": (["d tau / d Theta (Cartesian form) matches numerical differentiation",
@@ -471,6 +484,7 @@ WRONG = {
                                     "S misses the term dM/dTheta u"),
     },
     "programming_exercise": {
+        "overfit_visible_region.py": (["another configuration (elbow down)"], "differs from that of the complete-model decoupling law"),
         "pd_without_model.py": (["initial errors decay critically damped and decoupled",
                                  "rejects a torque pulse",
                                  "large joint-space move (quintic)", "straight line of the tool point",
