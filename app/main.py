@@ -23,6 +23,8 @@ from app.api.pages import install_pages
 from app.api.routes import router
 from app.api.service import Services, _version
 from app.settings import Settings
+from app.store import writer_lock
+from app.store.preflight import StorageError
 
 __all__ = ["create_app"]
 
@@ -46,17 +48,34 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """
     settings = settings or Settings()
     services = Services(settings)
+    refusal: dict[str, str] = {}  # the one line of a StorageError that stopped the start-up
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        _announce_sandbox()
-        services.start()
-        course.start(services.store, services.executor)
+        # One server process per SQLite file, first (app/store/writer_lock.py): a second server, or a
+        # second `uvicorn --workers N` worker, stops here before it resumes the other one's job items.
+        refusal.clear()
         try:
-            yield
+            lock = writer_lock.acquire(settings.database_url)
+        except StorageError as exc:
+            refusal["line"] = f"cannot start: {exc}"
+            raise
+        try:
+            _announce_sandbox()
+            try:
+                services.start()
+            except StorageError as exc:
+                refusal["line"] = f"cannot start: {exc}"
+                raise
+            course.start(services.store, services.executor)
+            try:
+                yield
+            finally:
+                course.stop()
+                services.stop()
         finally:
-            course.stop()
-            services.stop()
+            if lock is not None:
+                lock.release()
 
     # FastAPIOffline: the /docs and /redoc pages with Swagger UI / ReDoc served from the installed package,
     # not from a CDN (a classroom may be offline).
@@ -74,8 +93,34 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(GZipMiddleware, minimum_size=2048, compresslevel=3)
     app.add_middleware(BodyGuard, max_bytes=settings.max_request_bytes)
     app.add_middleware(SecurityHeaders, frame_ancestors=settings.frame_ancestors)
+    app.add_middleware(_OneLineStartupRefusal, refusal=refusal)
     logging.getLogger("app").setLevel(logging.INFO)
     return app
+
+
+class _OneLineStartupRefusal:
+    """ASGI: a start-up stopped by a :class:`StorageError` is reported as its one line, not a traceback.
+
+    (Starlette sends the lifespan's traceback as the ``lifespan.startup.failed`` message, which uvicorn
+    logs; ``python -m app`` checks the storage before uvicorn starts, this covers ``uvicorn app.main:app``,
+    its ``--workers N`` and a race between the preflight and the lifespan.) Uvicorn then exits with
+    status 3; with ``--workers N`` its parent process stops too.
+    """
+
+    def __init__(self, app: Any, refusal: dict[str, str]):
+        self.app, self.refusal = app, refusal
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] != "lifespan":
+            await self.app(scope, receive, send)
+            return
+
+        async def send_one_line(message: Any) -> None:
+            if message.get("type") == "lifespan.startup.failed" and "line" in self.refusal:
+                message = {**message, "message": self.refusal["line"]}
+            await send(message)
+
+        await self.app(scope, receive, send_one_line)
 
 
 def _announce_sandbox() -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import Any, Literal, Optional
 
 from fastapi import APIRouter, Depends, Query, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import PlainTextResponse
 
 from app.api.auth_routes import course_service, principal
@@ -56,7 +57,8 @@ async def import_roster(request: Request, reset_codes: bool = Query(False, descr
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise CourseError(422, ("body",), "the roster must be UTF-8 text (CSV)") from None
-    return course_service(request).import_roster(text, reset_codes)
+    # scrypt for every new code (~1.7 s for 30 students): in a thread, so other requests are answered meanwhile
+    return await run_in_threadpool(course_service(request).import_roster, text, reset_codes)
 
 
 @router.get("/gradebook", summary="Gradebook as JSON")

@@ -27,6 +27,7 @@ from app.sim.scenario import tick_count, tick_limit_message
 from app.settings import Settings
 from app.store import Store
 from app.store.preflight import StorageError, check_database, check_folder, check_writable, describe_db_error
+from app.store.writer_lock import check_free
 
 __all__ = ["Services", "DEFAULT_POINTS", "FastPathWarmer", "JOB_TOKEN_HEADER", "job_token_digest"]
 
@@ -156,6 +157,7 @@ class Services:
             self.store = Store(s.database_url, s.database_schema)
         except (OSError, SQLAlchemyError) as exc:
             raise StorageError(describe_db_error(s.database_url, exc)) from None
+        check_free(self.store.url)  # one server per SQLite file (this process holds the lock: passes)
         check_database(self.store)
         self.pool = LocalProcessPool(s.workers, prestart=True)
         self.executor = LocalJobExecutor(self.store, self.pool, s.run_time_limit_s)

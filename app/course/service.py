@@ -437,12 +437,30 @@ class CourseService:
     def import_roster(self, text: str, reset_codes: bool = False) -> dict[str, Any]:
         """Add or update the students of a roster CSV; new students (or all, with ``reset_codes``) get a code.
 
-        The codes are returned once, here, and stored hashed.
+        The codes are returned once, here, and stored hashed. Hashing is slow on purpose (scrypt, ~50 ms a
+        code): it is done before the write transaction, so the database's write lock is held for
+        milliseconds, not seconds; the route runs this method in a thread (never on the event loop).
         """
         try:
             entries = parse_roster(text)
         except RosterError as exc:
             raise CourseError(422, ("body",), f"roster: {exc}") from None
+        with self._db()() as s:
+            known = set(s.scalars(select(StudentRow.student_id)))
+        fresh: dict[str, tuple[str, str]] = {}  # student id -> (code, its hash)
+
+        def code_for(student_id: str) -> tuple[str, str]:
+            if student_id not in fresh:
+                c = new_access_code()
+                fresh[student_id] = (c, hash_code(c))
+            return fresh[student_id]
+
+        # the CPU work, outside any transaction: a code and its hash for each student who gets one (one
+        # added or removed by another request meanwhile is hashed inside the transaction: rare)
+        for e in entries:
+            if reset_codes or e.student_id not in known:
+                code_for(e.student_id)
+
         created = updated = 0
         out = []
         now = self.clock()
@@ -451,16 +469,16 @@ class CourseService:
                 row = s.get(StudentRow, e.student_id)
                 code = None
                 if row is None:
-                    code = new_access_code()
+                    code, digest = code_for(e.student_id)
                     s.add(StudentRow(student_id=e.student_id, name=e.name, last_name=e.last_name,
-                                     first_name=e.first_name, email=e.email, code_hash=hash_code(code),
+                                     first_name=e.first_name, email=e.email, code_hash=digest,
                                      created_at=now))
                     created += 1
                 else:
                     row.name, row.last_name, row.first_name, row.email = e.name, e.last_name, e.first_name, e.email
                     if reset_codes:
-                        code = new_access_code()
-                        row.code_hash = hash_code(code)
+                        code, digest = code_for(e.student_id)
+                        row.code_hash = digest
                         # A new code ends what the old one opened: sessions and API tokens.
                         s.execute(delete(SessionRow).where(SessionRow.student_id == e.student_id))
                         s.execute(delete(ApiTokenRow).where(ApiTokenRow.student_id == e.student_id))

@@ -143,7 +143,10 @@ def check_writable(engine, url: str) -> None:
 
 
 def check_database(store) -> None:
-    """Create the tables and prove a write works; :class:`StorageError` (one line) if either fails."""
+    """Create the tables and prove a write works; :class:`StorageError` (one line) if either fails.
+
+    (That no other server writes the same SQLite file is :func:`app.store.writer_lock.check_free`'s
+    question; the callers ask it first.)"""
     try:
         store.create_all()
     except (SQLAlchemyError, OSError) as exc:
