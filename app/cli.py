@@ -9,7 +9,7 @@
 * ``python -m app settings`` -- every LAB_* setting with its default and meaning (docs/settings.md).
 
 Exit status: 0 done, 1 not full marks / failed items, 2 bad input, 3 the machine cannot do it
-(no writable storage, no sandbox for student code).
+(no writable storage, no sandbox for student code, a grade-batch that made no progress for LAB_STALL_S).
 """
 
 from __future__ import annotations
@@ -70,6 +70,7 @@ def _serve(args: argparse.Namespace) -> int:
     from app.settings import Settings
     from app.store import Store
     from app.store.preflight import StorageError, check_database, check_folder, describe_db_error
+    from app.store.writer_lock import check_free
 
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
     try:
@@ -85,6 +86,7 @@ def _serve(args: argparse.Namespace) -> int:
         except Exception as exc:  # noqa: BLE001 - reported in one line, whatever the driver raised
             raise StorageError(describe_db_error(settings.database_url, exc)) from None
         try:
+            check_free(store.url)  # one server per SQLite file
             check_database(store)
         finally:
             store.close()
@@ -131,13 +133,19 @@ class _Progress:
             self.stream.write("\n")
 
 
-def _follow(executor: Any, job_id: str, total: int, pool: Any = None) -> bool:
+class _Stalled(RuntimeError):
+    """A followed job made no progress for the stall time."""
+
+
+def _follow(executor: Any, job_id: str, total: int, pool: Any = None, stall_s: float | None = None) -> bool:
     """Show a job's progress until it ends, then shut the executor (and pool) down.
 
-    Returns False when the user pressed Ctrl-C (the job is cancelled first).
+    Returns False when the user pressed Ctrl-C (the job is cancelled first). With ``stall_s``, raises
+    :class:`_Stalled` when no item finished for that long (the job is left as it is).
     """
     bar = _Progress(total)
     cancelled = False
+    last_done, last_change = -1, time.monotonic()
     try:
         while True:
             p = executor.progress(job_id)
@@ -145,6 +153,11 @@ def _follow(executor: Any, job_id: str, total: int, pool: Any = None) -> bool:
             bar.update(p.done, p.failed, p.elapsed_s, p.remaining_s)
             if p.status in ("done", "failed", "cancelled"):
                 break
+            now = time.monotonic()
+            if p.done != last_done:
+                last_done, last_change = p.done, now
+            elif stall_s is not None and now - last_change > stall_s:
+                raise _Stalled(f"no progress for {stall_s:g} s ({p.done}/{p.total} done)")
             time.sleep(0.2)
     except KeyboardInterrupt:
         executor.cancel(job_id)
@@ -293,6 +306,7 @@ def _grade_batch(args: argparse.Namespace) -> int:
             from app.jobs import CeleryJobExecutor
 
             executor = CeleryJobExecutor(store)
+            executor.start()  # sweeps expired leases: items of a killed worker are sent again
         else:
             pool = LocalProcessPool(args.workers or settings.workers, prestart=True)
             executor = LocalJobExecutor(store, pool)
@@ -304,8 +318,14 @@ def _grade_batch(args: argparse.Namespace) -> int:
             executor.shutdown()
             store.close()
             return EXIT_UNAVAILABLE
-        if not _follow(executor, job_id, len(entries), pool):
-            return 130
+        stall_s = args.stall_timeout if args.stall_timeout is not None else settings.stall_s
+        try:
+            if not _follow(executor, job_id, len(entries), pool, stall_s=stall_s):
+                return 130
+        except _Stalled as exc:
+            _report_stall(store, job_id, entries, str(exc), args.backend)
+            store.close()
+            return EXIT_UNAVAILABLE
         results = batch_results(store, job_id)
         store.close()
     failed = [f"{e['filename']}: {status}: {message}" for e, r, status, message in results if r is None]
@@ -331,6 +351,31 @@ def _grade_batch(args: argparse.Namespace) -> int:
     for line in failed:
         print(f"  {line}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _report_stall(store: Any, job_id: str, entries: Any, why: str, backend: str) -> None:
+    """Say that a batch stalled and which items are not finished (who holds them, since when)."""
+    now = time.time()
+    left = [it for it in store.items(job_id) if not it.finished]
+    print(f"stopped waiting: job {job_id} stalled, {why}; {len(left)} item(s) unfinished:", file=sys.stderr)
+    for it in left[:50]:
+        e = entries[it.idx] if it.idx < len(entries) else None
+        name = getattr(e, "filename", None) or (it.params or {}).get("student_id", "")
+        where = it.status
+        if it.status == "running":
+            where += f" on {it.lease_owner or 'an unknown worker'}"
+            if it.started_at is not None:
+                where += f" for {now - it.started_at:.0f} s"
+            if it.lease_expires is not None:
+                where += (f", lease expired {now - it.lease_expires:.0f} s ago" if it.lease_expires < now
+                          else f", lease valid {it.lease_expires - now:.0f} s more")
+        print(f"  item {it.idx} ({name}): {where}, attempt {it.attempts}", file=sys.stderr)
+    if len(left) > 50:
+        print(f"  ... and {len(left) - 50} more", file=sys.stderr)
+    hint = ("are Celery workers running on this queue and database? The job stays in the database; "
+            "workers started later will finish it" if backend == "celery" else "the local worker processes "
+            "made no progress")
+    print(f"  ({hint}; LAB_STALL_S or --stall-timeout sets how long to wait)", file=sys.stderr)
 
 
 def _settings(args: argparse.Namespace) -> int:
@@ -397,6 +442,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="local worker processes, or Celery workers (LAB_CELERY_* settings; see docs)")
     gb.add_argument("--database", default=None, help="keep the job in this database URL (default: a temporary "
                                                      "SQLite file; with --backend celery: LAB_DATABASE_URL)")
+    gb.add_argument("--stall-timeout", type=float, default=None, metavar="S",
+                    help="give up (exit status 3, naming the unfinished items) after S seconds without progress "
+                         "(default: LAB_STALL_S)")
     gb.set_defaults(func=_grade_batch)
     st = sub.add_parser("settings", help="list every LAB_* environment variable with its default and meaning")
     st.set_defaults(func=_settings)

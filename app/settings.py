@@ -148,6 +148,24 @@ class Settings(SandboxSettings):
                                    description="Celery broker of the grading workers (LAB_GRADING_BACKEND=celery)")
     celery_queue: str = Field("lab-jobs", min_length=1, description="queue the grading items are sent to and "
                                                                    "consumed from")
+    celery_visibility_timeout_s: float = Field(
+        360.0, gt=0, le=86_400,
+        description="Redis visibility timeout of the grading messages [s]: a message a worker took but did not "
+                    "acknowledge (the worker died) is delivered again after this long; keep it above the longest "
+                    "item's hard time limit (the longest exercise limit, 240 s, + 30 s margin + 15 s), so a "
+                    "message is not delivered twice while its item is still being graded")
+    lease_s: float = Field(
+        60.0, gt=0, le=3600,
+        description="lease of a job item being graded [s], renewed every third of it while the item runs; an "
+                    "item whose worker (or server) died goes back to pending, and is sent again, at most this "
+                    "long after, on every backend")
+    lease_max_attempts: int = Field(3, ge=1, le=100,
+                                    description="an item whose lease expired this many times (its worker lost "
+                                                "each time) fails instead of being tried again")
+    stall_s: float = Field(
+        900.0, gt=0,
+        description="`grade-batch` gives up (exit status 3, naming the unfinished items) after this long without "
+                    "progress [s] (`--stall-timeout` overrides it); the job itself is left as it is")
 
     def resolved_data_dir(self) -> Path:
         """The folder for generated secrets: LAB_DATA_DIR, else the SQLite file's folder, else ./data."""

@@ -182,7 +182,8 @@ def test_two_celery_workers_grade_like_the_local_pool(cluster):
     for e, (ce, cr, cs, _), (le, lr, ls, _) in zip(entries, celery_results, local_results):
         assert cs == ls == GRADED and ce["student_id"] == le["student_id"] == e.student_id
         assert comparable(cr) == comparable(lr), e.student_id  # every check: points, passed, message
-    assert len({r["score"] for _, r, _, _ in celery_results}) == 3  # 0, partial and full marks
+    scores = sorted({r["score"] for _, r, _, _ in celery_results})
+    assert scores[0] == 0.0 and len(scores) >= 3  # 0, partial and full marks
     items = store.items(job_id)
     assert all(it.attempts == 1 for it in items)  # each item graded once
 

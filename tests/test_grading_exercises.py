@@ -108,7 +108,7 @@ WRONG = {
     "exercise_10_15": {
         "wrong_sign.py": (["steady-state error matches the simulated arm"], "your answer has the wrong sign"),
         "inertia_instead_of_weight.py": (["steady-state error matches the simulated arm",
-                                          "steady-state error at other arms and gains"], "about 50% too small in size"),
+                                          "steady-state error at other arms and gains"], "has the factor l twice"),
         "sine_not_cosine.py": (["steady-state error matches the simulated arm"], "it has the wrong sign"),
         "answer_key_simulator.py": (["steady-state error matches the simulated arm",
                                      "steady-state error at other arms and gains"], "not available to submissions"),

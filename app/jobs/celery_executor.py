@@ -6,23 +6,31 @@ producer (the web server or the CLI) records the job and its items, then
 sends one small Celery message ``(job_id, idx)`` per item to a Redis queue.
 A worker that receives a message
 
-1. claims the item in the store (``pending`` -> ``running``, atomically; a
-   message whose item is no longer pending -- cancelled, or already done
-   through a duplicate message -- does nothing),
+1. claims the item in the store (``pending``, or ``running`` under an
+   expired lease, -> ``running`` with a lease of LAB_LEASE_S, atomically; a
+   message whose item is not claimable -- cancelled, done, or held by a live
+   worker, e.g. a duplicate message -- does nothing),
 2. runs the job's task function (``"module:function"``) on the item's
-   payload, read from the store, and
-3. records the outcome with :meth:`Store.finish_item` and closes the job
-   when it was the last item.
+   payload, read from the store, renewing the lease every third of its
+   length (:class:`app.jobs.leases.Heartbeat`), and
+3. records the outcome with :meth:`Store.finish_item` (once per item) and
+   closes the job when it was the last item.
 
 So progress, cancellation and results work from any machine that reaches
 the database, and the same grades come out as with the local pool (the
-same task function runs on the same payload). Messages are acknowledged
-late and one at a time per worker process (``task_acks_late``,
-``worker_prefetch_multiplier = 1``). A worker killed mid-item does NOT yet
-finish its item by itself: the redelivered message only claims an item that
-is still pending, so the killed worker's item stays ``running`` until
-:meth:`CeleryJobExecutor.resume` re-queues it (leases that expire are the
-open work of the distributed-grading issue).
+same task function runs on the same payload).
+
+Loss-free delivery: messages are acknowledged late, after the item is
+recorded (``task_acks_late``), rejected and requeued when the worker process
+is lost (``task_reject_on_worker_lost``), taken one at a time per worker
+process (``worker_prefetch_multiplier = 1``), and a message taken by a worker
+that died is delivered again after LAB_CELERY_VISIBILITY_TIMEOUT_S (Redis's
+``visibility_timeout``, above the longest hard time limit rather than
+Redis's default hour). Independently of the broker, an item whose worker was
+killed has its lease expire: a sweep (every third of LAB_LEASE_S, in every
+worker's main process and in the producer once :meth:`CeleryJobExecutor.start`
+ran) puts it back to pending and sends its message again, once whoever
+sweeps; an item whose worker was lost LAB_LEASE_MAX_ATTEMPTS times fails.
 
 Configuration: LAB_CELERY_BROKER_URL, LAB_CELERY_QUEUE, LAB_DATABASE_URL and
 LAB_DATABASE_SCHEMA, read by the producer and the workers alike
@@ -36,7 +44,8 @@ Differences from the local pool: a cancelled job's running items finish
 their current work in the worker (their results are then ignored), and
 :meth:`CeleryJobExecutor.shutdown` stops only the producer -- workers keep
 working on the queue. An item whose worker process was killed by the hard
-time limit stays ``running`` until :meth:`CeleryJobExecutor.resume`.
+time limit is taken again once its lease expires (and fails after
+LAB_LEASE_MAX_ATTEMPTS such losses).
 """
 
 from __future__ import annotations
@@ -44,17 +53,16 @@ from __future__ import annotations
 import logging
 import os
 import threading
-import time
 from typing import Any, Mapping, Optional
 
 from celery import Celery
+from celery import signals
 from celery.exceptions import SoftTimeLimitExceeded
-from sqlalchemy import update
 
 from app.jobs.executor import JobProgress, JobSpec
+from app.jobs.leases import Heartbeat, Periodic, lease_settings, owner_id
 from app.jobs.pool import resolve_task
 from app.store import FAILED, PENDING, RUNNING, ItemRecord, Store
-from app.store.models import JobItemRow
 
 __all__ = ["CeleryJobExecutor", "BrokerUnavailable", "celery_app", "make_celery_app", "run_item", "claim_item", "RUN_ITEM",
            "DEFAULT_BROKER_URL", "DEFAULT_QUEUE"]
@@ -67,6 +75,8 @@ DEFAULT_QUEUE = "lab-jobs"
 RUN_ITEM = "lab.run_item"
 #: Seconds between the soft time limit (an exception in the task) and the hard one (the process is killed).
 HARD_LIMIT_MARGIN_S = 15.0
+#: The backend name jobs sent to Celery are recorded with (``jobs.backend``).
+BACKEND = "celery"
 
 
 class BrokerUnavailable(RuntimeError):
@@ -83,7 +93,12 @@ def make_celery_app(broker_url: str | None = None, queue: str | None = None) -> 
         task_default_queue=queue or s.celery_queue,
         task_serializer="json", accept_content=["json"],
         task_ignore_result=True,  # results go to the store, not to a Celery result backend
+        # Loss-free delivery (Celery's "Should I use retry or acks_late?" and Redis "visibility timeout"):
+        # acknowledge after the item is recorded, requeue when the worker process is lost, one message at a
+        # time per process, and redeliver an unacknowledged message after a timeout matched to the grading
+        # time limits (not Redis's default of one hour). Leases (app.jobs.leases) catch what this misses.
         task_acks_late=True, task_reject_on_worker_lost=True, worker_prefetch_multiplier=1,
+        broker_transport_options={"visibility_timeout": s.celery_visibility_timeout_s},
         worker_cancel_long_running_tasks_on_connection_loss=True,
         broker_connection_retry_on_startup=True,
         # Sending: a few quick retries, then fail (a web request must not hang on a dead broker).
@@ -114,16 +129,23 @@ def _worker_store() -> Store:
         return _stores[key]
 
 
-def claim_item(store: Store, job_id: str, idx: int) -> ItemRecord | None:
-    """Mark one pending item running; the item, or None if it was not pending (someone else has it)."""
-    now = time.time()
-    with store.engine.begin() as conn:
-        res = conn.execute(update(JobItemRow)
-                           .where(JobItemRow.job_id == job_id, JobItemRow.idx == idx, JobItemRow.status == PENDING)
-                           .values(status=RUNNING, started_at=now, attempts=JobItemRow.attempts + 1))
-        if res.rowcount != 1:
-            return None
-    return store.item(job_id, idx)
+_owner_lock = threading.Lock()
+_owners: dict[int, str] = {}
+
+
+def _owner() -> str:
+    """This process's lease owner id (a forked pool process gets its own)."""
+    with _owner_lock:
+        return _owners.setdefault(os.getpid(), owner_id("celery"))
+
+
+def claim_item(store: Store, job_id: str, idx: int, lease_s: float | None = None,
+               owner: str | None = None) -> ItemRecord | None:
+    """Claim one item with a lease (pending, or running under an expired lease -> running); the item, or
+    None if it is not claimable (done, cancelled, or a live worker holds it)."""
+    if lease_s is None:
+        lease_s = lease_settings()[0]
+    return store.claim_item(job_id, idx, owner or _owner(), lease_s)
 
 
 def _outcome(result: Any) -> tuple[str, str, Optional[float], Any]:
@@ -151,24 +173,33 @@ def _maybe_finish(store: Store, job_id: str) -> None:
         store.set_status(job_id, "done")
 
 
-def execute_item(store: Store, job_id: str, idx: int) -> str:
-    """Claim, run and record one item (what a worker does with one message); what happened, for logs."""
+def execute_item(store: Store, job_id: str, idx: int, lease_s: float | None = None,
+                 owner: str | None = None) -> str:
+    """Claim, run and record one item (what a worker does with one message); what happened, for logs.
+
+    The lease is renewed every ``lease_s / 3`` while the task runs; the result is stored unless the item
+    already has one (e.g. from a worker that took it over after this one's lease expired).
+    """
     job = store.get_job(job_id)
     if job is None:
         return "unknown job"
     if job.status in ("done", "cancelled", "failed"):
         return f"job {job.status}"
-    item = claim_item(store, job_id, idx)
+    if lease_s is None:
+        lease_s = lease_settings()[0]
+    owner = owner or _owner()
+    item = claim_item(store, job_id, idx, lease_s, owner)
     if item is None:
-        return "not pending"
+        return "not claimable"
     if job.status != "running":
         store.set_status(job_id, "running")
-    try:
-        status, message, t_stop, metrics = _outcome(resolve_task(job.task)(item.payload))
-    except SoftTimeLimitExceeded:
-        status, message, t_stop, metrics = FAILED, "time limit exceeded", None, None
-    except Exception as exc:  # noqa: BLE001 -- reported in the item, as the local pool does
-        status, message, t_stop, metrics = FAILED, f"error: {type(exc).__name__}: {exc}", None, None
+    with Heartbeat(store, owner, [(job_id, idx)], lease_s):
+        try:
+            status, message, t_stop, metrics = _outcome(resolve_task(job.task)(item.payload))
+        except SoftTimeLimitExceeded:
+            status, message, t_stop, metrics = FAILED, "time limit exceeded", None, None
+        except Exception as exc:  # noqa: BLE001 -- reported in the item, as the local pool does
+            status, message, t_stop, metrics = FAILED, f"error: {type(exc).__name__}: {exc}", None, None
     rec = store.finish_item(job_id, idx, status, message, t_stop, metrics)
     if rec is not None and rec.done >= rec.total:
         _maybe_finish(store, job_id)
@@ -179,6 +210,98 @@ def execute_item(store: Store, job_id: str, idx: int) -> str:
 def run_item(job_id: str, idx: int) -> str:
     """Celery task: run item ``idx`` of job ``job_id`` against the worker's store."""
     return execute_item(_worker_store(), job_id, idx)
+
+
+def _send_items(app: Celery, queue: str, store: Store, keys: list[tuple[str, int]],
+                default_limit: Optional[float] = None) -> list[str]:
+    """Send one message per (job id, index), with the job's time limits; the task ids."""
+    ids = []
+    limits: dict[str, Optional[float]] = {}
+    with app.producer_or_acquire() as producer:
+        for job_id, idx in keys:
+            if job_id not in limits:
+                job = store.get_job(job_id)
+                limits[job_id] = job.time_limit_s if job is not None and job.time_limit_s is not None \
+                    else default_limit
+            opts: dict[str, Any] = {"queue": queue}
+            limit = limits[job_id]
+            if limit is not None:
+                opts.update(soft_time_limit=limit, time_limit=limit + HARD_LIMIT_MARGIN_S)
+            ids.append(app.send_task(RUN_ITEM, args=[job_id, idx], producer=producer, **opts).id)
+    return ids
+
+
+class LeaseSweeper:
+    """Re-queue and re-send the Celery items whose lease expired (their worker died); see :mod:`app.jobs.leases`.
+
+    Any number of sweepers (the producer, every worker) may run against one store: each expired item is
+    taken by one of them (a conditional UPDATE), which sends its message again. Items whose message could
+    not be sent (the broker was down) are sent again at the next sweep.
+    """
+
+    def __init__(self, store: Store, app: Celery, queue: str, lease_s: float | None = None,
+                 max_attempts: int | None = None, default_limit: Optional[float] = None):
+        d_lease, d_attempts = lease_settings()
+        self.store, self.app, self.queue = store, app, queue
+        self.lease_s = lease_s if lease_s is not None else d_lease
+        self.max_attempts = max_attempts if max_attempts is not None else d_attempts
+        self.default_limit = default_limit
+        self._unsent: list[tuple[str, int]] = []
+        self._lock = threading.Lock()
+        self._periodic: Periodic | None = None
+
+    def sweep(self) -> list[tuple[str, int]]:
+        """One sweep; the (job id, index) items re-sent."""
+        requeued, failed = self.store.sweep_expired(BACKEND, self.max_attempts)
+        for job_id in sorted({j for j, _ in failed}):
+            _maybe_finish(self.store, job_id)
+        with self._lock:
+            todo, self._unsent = self._unsent + requeued, []
+        if not todo:
+            return []
+        # Only what is still pending (an unsent item may have been finished by a late result since).
+        todo = [(j, i) for j, i in todo if (it := self.store.item(j, i)) is not None and it.status == PENDING]
+        try:
+            _send_items(self.app, self.queue, self.store, todo, self.default_limit)
+        except Exception:  # noqa: BLE001 -- the broker is down: try again at the next sweep
+            log.warning("could not re-send %d item(s) whose lease expired; retrying", len(todo), exc_info=True)
+            with self._lock:
+                self._unsent.extend(todo)
+            return []
+        log.info("lease expired: re-sent %d item(s): %s", len(todo),
+                 ", ".join(f"{j}#{i}" for j, i in todo[:20]))
+        return todo
+
+    def start(self) -> "LeaseSweeper":
+        if self._periodic is None:
+            self._periodic = Periodic(self.sweep, self.lease_s / 3.0, "lab-lease-sweeper").start()
+        return self
+
+    def stop(self) -> None:
+        if self._periodic is not None:
+            self._periodic.stop()
+            self._periodic = None
+
+
+_worker_sweeper: LeaseSweeper | None = None
+
+
+@signals.worker_ready.connect
+def _start_worker_sweeper(sender: Any = None, **_: Any) -> None:
+    """Every worker's main process sweeps expired leases too, so a restarted worker recovers the items of
+    the one that was killed even when no producer is running."""
+    global _worker_sweeper
+    app = getattr(sender, "app", None) or celery_app
+    if _worker_sweeper is None:
+        _worker_sweeper = LeaseSweeper(_worker_store(), app, app.conf.task_default_queue).start()
+
+
+@signals.worker_shutdown.connect
+def _stop_worker_sweeper(**_: Any) -> None:
+    global _worker_sweeper
+    if _worker_sweeper is not None:
+        _worker_sweeper.stop()
+        _worker_sweeper = None
 
 
 class CeleryJobExecutor:
@@ -205,11 +328,18 @@ class CeleryJobExecutor:
         self.time_limit_s = time_limit_s
         self._lock = threading.Lock()
         self._task_ids: dict[str, list[str]] = {}
+        self.sweeper = LeaseSweeper(store, self.app, self.queue, default_limit=time_limit_s)
 
     def start(self) -> None:
-        """Nothing to start here: the workers are separate processes (``celery ... worker``)."""
+        """Start sweeping expired leases (the workers are separate processes, ``celery ... worker``)."""
+        self.sweeper.start()
 
     def _send(self, job_id: str, indices: list[int], limit: Optional[float]) -> None:
+        vt = (self.app.conf.broker_transport_options or {}).get("visibility_timeout")
+        if limit is not None and vt is not None and limit + HARD_LIMIT_MARGIN_S >= vt:
+            log.warning("job %s: the items' hard time limit (%.0f s) is not below the broker's visibility "
+                        "timeout (%.0f s, LAB_CELERY_VISIBILITY_TIMEOUT_S): their messages may be delivered "
+                        "twice (graded twice, stored once)", job_id, limit + HARD_LIMIT_MARGIN_S, vt)
         opts: dict[str, Any] = {"queue": self.queue}
         if limit is not None:
             opts.update(soft_time_limit=limit, time_limit=limit + HARD_LIMIT_MARGIN_S)
@@ -222,7 +352,7 @@ class CeleryJobExecutor:
 
     def submit(self, spec: JobSpec) -> str:
         limit = spec.time_limit_s if spec.time_limit_s is not None else self.time_limit_s
-        job_id = self.store.create_job(spec.kind, spec.task, list(spec.items), spec.spec, limit)
+        job_id = self.store.create_job(spec.kind, spec.task, list(spec.items), spec.spec, limit, backend=BACKEND)
         if not spec.items:
             self.store.set_status(job_id, "done")
             return job_id
@@ -252,14 +382,18 @@ class CeleryJobExecutor:
         return True
 
     def resume(self) -> list[str]:
-        """Re-queue and re-send the unfinished items of every active job.
+        """Re-queue and re-send the unfinished items of every active Celery job (or job without a backend).
+
+        Not needed after a worker died (the leases take care of that): for a producer restarted after the
+        broker lost its messages, or jobs queued before leases existed.
 
         Call it when no worker is still running those items (after the
         workers were restarted too); an item re-sent while a worker still
         has it is graded twice but recorded once.
         """
         ids = []
-        for job in self.store.active_jobs():
+        # Celery's jobs, and those recorded without a backend (before jobs had one); never the local pool's.
+        for job in [j for j in self.store.active_jobs() if j.backend in (None, BACKEND)]:
             self.store.requeue_unfinished(job.id)
             pending = [it.idx for it in self.store.items(job.id) if it.status == PENDING]
             if pending:
@@ -273,5 +407,6 @@ class CeleryJobExecutor:
 
     def shutdown(self) -> None:
         """Stop sending; the workers keep processing what is queued (they are not ours to stop)."""
+        self.sweeper.stop()
         with self._lock:
             self._task_ids.clear()

@@ -9,7 +9,12 @@ result live in the database (:class:`app.store.Store`), not in memory, so
 * a job that was running when the server stopped is resumed on start-up
   (:meth:`JobExecutor.resume`): its finished items are kept, the others re-queued;
 * a worker that crashes, or a run over its time limit, fails only that item
-  (status ``failed`` with the reason) and the job goes on.
+  (status ``failed`` with the reason) and the job goes on;
+* every item being run holds a lease (:mod:`app.jobs.leases`) that the
+  runner renews every third of LAB_LEASE_S; an item whose lease expired (its
+  runner died, or could not reach the database) goes back to pending at the
+  runner's next sweep, and a result that could not be written is written
+  again until it is (the item is never left ``running`` for good).
 
 A task returns a mapping with ``status`` (the item's outcome, e.g. a run's
 ``ok``/``diverged``), and optionally ``message``, ``t_stop`` and ``metrics``
@@ -22,10 +27,12 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any, Mapping, Optional, Protocol, Sequence, runtime_checkable
 
+from app.jobs.leases import lease_settings, owner_id
 from app.jobs.pool import LocalProcessPool, PoolClosed, TaskError, TimeLimitExceeded, WorkerCrashed
 from app.store import FAILED, JobRecord, Store
 
@@ -127,12 +134,28 @@ class LocalJobExecutor:
         The worker processes.
     time_limit_s
         Default wall-clock limit per item.
+    lease_s, max_attempts
+        Lease of a running item and how many lost leases fail it (default LAB_LEASE_S, LAB_LEASE_MAX_ATTEMPTS).
     """
 
-    def __init__(self, store: Store, pool: LocalProcessPool, time_limit_s: float | None = None):
+    #: The backend name of the jobs this executor runs (``jobs.backend``; None counts as local too).
+    BACKEND = "local"
+    #: Seconds between two attempts to record a result the database refused.
+    RECORD_RETRY_S = 1.0
+
+    def __init__(self, store: Store, pool: LocalProcessPool, time_limit_s: float | None = None,
+                 lease_s: float | None = None, max_attempts: int | None = None):
         self.store = store
         self.pool = pool
         self.time_limit_s = time_limit_s
+        if lease_s is None or max_attempts is None:
+            d_lease, d_attempts = lease_settings()
+            lease_s = d_lease if lease_s is None else lease_s
+            max_attempts = d_attempts if max_attempts is None else max_attempts
+        self.lease_s, self.max_attempts = lease_s, max_attempts
+        self.owner = owner_id("local")
+        self._next_lease_work = 0.0
+        self._retries: list[tuple[float, str, int, Future]] = []  # results to record again (database errors)
         self._lock = threading.Lock()
         self._active: dict[str, dict[int, Future]] = {}  # job id -> in-flight item futures, in submission order
         self._limits: dict[str, Optional[float]] = {}
@@ -149,7 +172,8 @@ class LocalJobExecutor:
 
     def submit(self, spec: JobSpec) -> str:
         job_id = self.store.create_job(spec.kind, spec.task, list(spec.items), spec.spec,
-                                       spec.time_limit_s if spec.time_limit_s is not None else self.time_limit_s)
+                                       spec.time_limit_s if spec.time_limit_s is not None else self.time_limit_s,
+                                       backend=self.BACKEND)
         with self._lock:
             self._active[job_id] = {}
         self._events.put(("wake",))
@@ -171,7 +195,7 @@ class LocalJobExecutor:
 
     def resume(self) -> list[str]:
         ids = []
-        for job in self.store.active_jobs():
+        for job in self.store.active_jobs(self.BACKEND):  # never another backend's (Celery) jobs
             with self._lock:
                 if job.id in self._active:
                     continue
@@ -218,7 +242,7 @@ class LocalJobExecutor:
                 with self._lock:
                     self._active.pop(job_id, None)
                 continue
-            claimed = self.store.claim_items(job_id, room) if room > 0 else []
+            claimed = self.store.claim_items(job_id, room, self.owner, self.lease_s) if room > 0 else []
             if claimed and rec.status != "running":
                 self.store.set_status(job_id, "running")
             for item in claimed:
@@ -274,23 +298,86 @@ class LocalJobExecutor:
             return FAILED, f"error: {exc}", None, None
         return FAILED, f"{type(exc).__name__}: {exc}", None, None
 
+    def _forget(self, job_id: str, idx: int, fut: Future) -> None:
+        with self._lock:
+            futures = self._active.get(job_id)
+            if futures is not None and futures.get(idx) is fut:
+                del futures[idx]
+
     def _record(self, job_id: str, idx: int, fut: Future) -> None:
+        """Write an item's outcome; the item stays in flight (its lease renewed) until the write succeeds."""
         with self._lock:
             futures = self._active.get(job_id)
             if futures is None or futures.get(idx) is not fut:
                 return  # cancelled job, or a stale future
-            del futures[idx]
         if fut.cancelled() or isinstance(fut.exception(), PoolClosed):
+            self._forget(job_id, idx, fut)
             return
         status, message, t_stop, metrics = self._outcome(fut)
         if status in ("pending", "running"):
             status, message = FAILED, f"the task returned the non-final status {status!r}"
-        rec = self.store.finish_item(job_id, idx, status, message, t_stop, metrics)
+        try:
+            rec = self.store.finish_item(job_id, idx, status, message, t_stop, metrics)
+        except Exception:  # noqa: BLE001 -- the database refused: keep the result and write it again soon
+            log.warning("job runner: recording item %s of job %s failed; trying again in %.0f s", idx, job_id,
+                        self.RECORD_RETRY_S, exc_info=True)
+            self._retries.append((time.monotonic() + self.RECORD_RETRY_S, job_id, idx, fut))
+            return
+        self._forget(job_id, idx, fut)
         if rec is not None and rec.done >= rec.total:
             self._maybe_finish(job_id)
 
+    def _lease_work(self) -> None:
+        """Every third of the lease: renew the leases of the items in flight, and sweep expired ones."""
+        now = time.monotonic()
+        if now < self._next_lease_work:
+            return
+        self._next_lease_work = now + self.lease_s / 3.0
+        with self._lock:
+            keys = [(j, i) for j, futures in self._active.items() for i in futures]
+        try:
+            self.store.renew_leases(self.owner, keys, self.lease_s)
+        except Exception:  # noqa: BLE001
+            log.warning("job runner: renewing %d lease(s) failed", len(keys), exc_info=True)
+        try:
+            requeued, failed = self.store.sweep_expired(self.BACKEND, self.max_attempts)
+        except Exception:  # noqa: BLE001
+            log.warning("job runner: sweeping expired leases failed", exc_info=True)
+            return
+        if requeued or failed:
+            log.info("job runner: %d item(s) with an expired lease re-queued, %d failed", len(requeued),
+                     len(failed))
+        for job_id in sorted({j for j, _ in requeued + failed}):
+            rec = self.store.get_job(job_id)
+            if rec is None or rec.status in ("done", "cancelled", "failed"):
+                continue
+            with self._lock:  # a job whose runner died: this executor takes it over
+                self._active.setdefault(job_id, {})
+            if any(j == job_id for j, _ in failed):
+                with self._lock:
+                    idle = not self._active.get(job_id)
+                if idle:
+                    self._maybe_finish(job_id)
+
+    def _retry_records(self) -> None:
+        now = time.monotonic()
+        due = [r for r in self._retries if r[0] <= now]
+        if not due:
+            return
+        self._retries = [r for r in self._retries if r[0] > now]
+        for _, job_id, idx, fut in due:
+            self._record(job_id, idx, fut)
+
     def _run(self) -> None:
         while not self._stop.is_set():
+            try:
+                self._retry_records()
+            except Exception:
+                log.exception("job runner: recording failed")
+            try:
+                self._lease_work()
+            except Exception:
+                log.exception("job runner: lease upkeep failed")
             try:
                 self._fill()
             except Exception:  # a database hiccup must not kill the runner

@@ -44,6 +44,8 @@ class JobRow(Base):
     #: Start of the current running segment, None while not running.
     segment_started_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
     error: Mapped[Optional[str]] = mapped_column(Text, nullable=True)
+    #: Which executor runs the job's items: None or ``"local"`` (a server's process pool), ``"celery"``.
+    backend: Mapped[Optional[str]] = mapped_column(String(16), nullable=True)
 
 
 class JobItemRow(Base):
@@ -63,6 +65,10 @@ class JobItemRow(Base):
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     started_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
     finished_at: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
+    #: Who is grading the item while it is running (a worker's id), and until when its lease holds: the
+    #: owner renews it while it works; an expired lease means the owner died and the item goes back to pending.
+    lease_owner: Mapped[Optional[str]] = mapped_column(String(128), nullable=True)
+    lease_expires: Mapped[Optional[float]] = mapped_column(Float, nullable=True)
 
 
 class StoreProbeRow(Base):

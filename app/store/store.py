@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Optional, Sequence
 
-from sqlalchemy import Engine, create_engine, delete, event, func, insert, select, text, update
+from sqlalchemy import Engine, and_, create_engine, delete, event, func, insert, inspect, or_, select, text, update
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import sessionmaker
 from sqlalchemy.pool import StaticPool
@@ -56,6 +56,8 @@ class JobRecord:
     elapsed_s: float
     segment_started_at: Optional[float]
     error: Optional[str]
+    #: None or "local" (a server's process pool) or "celery" (Celery workers).
+    backend: Optional[str] = None
 
     @property
     def elapsed(self) -> float:
@@ -89,6 +91,8 @@ class ItemRecord:
     attempts: int
     started_at: Optional[float]
     finished_at: Optional[float]
+    lease_owner: Optional[str] = None
+    lease_expires: Optional[float] = None
 
     @property
     def finished(self) -> bool:
@@ -144,6 +148,26 @@ def make_engine(url: str, schema: str | None = None) -> Engine:
     return engine
 
 
+def _backend_is(backend: str) -> Any:
+    """The jobs of one executor; a job recorded without a backend is the local executor's."""
+    if backend == "local":
+        return or_(JobRow.backend.is_(None), JobRow.backend == "local")
+    return JobRow.backend == backend
+
+
+def _claimable(now: float) -> Any:
+    """Items that may be claimed: pending, or running under an expired lease."""
+    return or_(JobItemRow.status == PENDING,
+               and_(JobItemRow.status == RUNNING, JobItemRow.lease_expires.is_not(None),
+                    JobItemRow.lease_expires < now))
+
+
+def _lease(owner: str | None, lease_s: float | None, now: float) -> dict[str, Any]:
+    if owner is None or lease_s is None:
+        return {"lease_owner": None, "lease_expires": None}
+    return {"lease_owner": owner, "lease_expires": now + lease_s}
+
+
 def _clean(x: Any) -> Any:
     """JSON-safe copy: non-finite floats (JSON has none) become None."""
     if isinstance(x, float):
@@ -168,12 +192,36 @@ class Store:
 
     def __init__(self, url: str, schema: str | None = None):
         self.url = url
+        self.schema = schema if make_url(url).get_backend_name() != "sqlite" else None
         self.engine = make_engine(url, schema)
         self._session = sessionmaker(self.engine, expire_on_commit=False)
 
     def create_all(self) -> None:
-        """Create the tables that do not exist yet."""
+        """Create the tables that do not exist yet, and add the columns newer versions need to old ones."""
         Base.metadata.create_all(self.engine)
+        self._migrate()
+
+    #: Columns added after the first release: (table, column, SQL type). ``create_all`` makes them in a fresh
+    #: database; :meth:`_migrate` adds them to an older one (idempotent, safe with several processes).
+    ADDED_COLUMNS = (("jobs", "backend", "VARCHAR(16)"), ("job_items", "lease_owner", "VARCHAR(128)"),
+                     ("job_items", "lease_expires", "FLOAT"))
+
+    def _migrate(self) -> None:
+        with self.engine.connect() as conn:
+            insp = inspect(conn)
+            have = {t: {c["name"] for c in insp.get_columns(t, schema=self.schema)}
+                    for t in {t for t, _, _ in self.ADDED_COLUMNS}}
+        missing = [(t, c, ty) for t, c, ty in self.ADDED_COLUMNS if c not in have[t]]
+        if not missing:
+            return
+        pg = self.engine.dialect.name == "postgresql"
+        with self.engine.begin() as conn:
+            for table, column, sqltype in missing:
+                name = f'"{self.schema}"."{table}"' if self.schema else f'"{table}"'
+                if pg:  # another process may be migrating at the same moment
+                    conn.execute(text(f'ALTER TABLE {name} ADD COLUMN IF NOT EXISTS "{column}" {sqltype}'))
+                else:
+                    conn.execute(text(f'ALTER TABLE {name} ADD COLUMN "{column}" {sqltype}'))
 
     def drop_all(self) -> None:
         Base.metadata.drop_all(self.engine)
@@ -183,14 +231,17 @@ class Store:
 
     # -- jobs --------------------------------------------------------------
     def create_job(self, kind: str, task: str, items: Sequence[tuple[Any, Any]], spec: Any = None,
-                   time_limit_s: float | None = None, job_id: str | None = None) -> str:
-        """Insert a queued job with its items, each ``(params, payload)``; returns the job id."""
+                   time_limit_s: float | None = None, job_id: str | None = None, backend: str | None = None) -> str:
+        """Insert a queued job with its items, each ``(params, payload)``; returns the job id.
+
+        ``backend`` names the executor that runs it (None: the local one), so that a server resumes only
+        its own jobs."""
         job_id = job_id or uuid.uuid4().hex
         now = time.time()
         with self._session.begin() as s:
             s.add(JobRow(id=job_id, kind=kind, task=task, status="queued", spec=_clean(spec), total=len(items),
                          done=0, failed=0, time_limit_s=time_limit_s, created_at=now, updated_at=now,
-                         elapsed_s=0.0))
+                         elapsed_s=0.0, backend=backend))
             s.flush()
             rows = [{"job_id": job_id, "idx": i, "params": _clean(p), "payload": _clean(pl), "status": PENDING,
                      "message": "", "attempts": 0} for i, (p, pl) in enumerate(items)]
@@ -232,10 +283,13 @@ class Store:
             row = s.get(JobCapabilityRow, job_id)
             return row.digest if row is not None else None
 
-    def active_jobs(self) -> list[JobRecord]:
-        """Jobs with work left (queued, running, interrupted), oldest first."""
+    def active_jobs(self, backend: str | None = None) -> list[JobRecord]:
+        """Jobs with work left (queued, running, interrupted), oldest first; only ``backend``'s if given
+        (``"local"`` includes the jobs recorded without a backend)."""
         with self._session() as s:
             q = select(JobRow).where(JobRow.status.in_(ACTIVE_JOB_STATUSES)).order_by(JobRow.created_at)
+            if backend is not None:
+                q = q.where(_backend_is(backend))
             return [_job(r) for r in s.scalars(q)]
 
     def set_status(self, job_id: str, status: str, error: str | None = None) -> bool:
@@ -298,7 +352,7 @@ class Store:
             if row is None:
                 return 0
             s.execute(update(JobItemRow).where(JobItemRow.job_id == job_id, JobItemRow.status == RUNNING)
-                      .values(status=PENDING, started_at=None))
+                      .values(status=PENDING, started_at=None, lease_owner=None, lease_expires=None))
             counts = dict(s.execute(select(JobItemRow.status, func.count()).where(JobItemRow.job_id == job_id)
                                     .group_by(JobItemRow.status)).all())
             row.done = sum(v for k, v in counts.items() if k not in (PENDING, RUNNING))
@@ -312,39 +366,118 @@ class Store:
             return counts.get(PENDING, 0) + counts.get(RUNNING, 0)
 
     # -- items -------------------------------------------------------------
-    def claim_items(self, job_id: str, limit: int) -> list[ItemRecord]:
-        """Mark up to ``limit`` pending items of a job running (lowest index first) and return them."""
+    def claim_items(self, job_id: str, limit: int, owner: str | None = None,
+                    lease_s: float | None = None) -> list[ItemRecord]:
+        """Mark up to ``limit`` claimable items of a job running (lowest index first) and return them.
+
+        Claimable: pending, or running under a lease that has expired (its owner died). With ``owner`` and
+        ``lease_s`` the items get a lease (``lease_owner``, ``lease_expires = now + lease_s``) that the owner
+        must renew (:meth:`renew_leases`); without, no lease (nothing re-queues them but :meth:`requeue_unfinished`).
+        """
         if limit <= 0:
             return []
         now = time.time()
         with self._session.begin() as s:
             ids = list(s.scalars(select(JobItemRow.idx)
-                                 .where(JobItemRow.job_id == job_id, JobItemRow.status == PENDING)
+                                 .where(JobItemRow.job_id == job_id, _claimable(now))
                                  .order_by(JobItemRow.idx).limit(limit).with_for_update()))
             if not ids:
                 return []
-            # The update repeats "still pending": SQLite has no row locks, so a cancel_job committed between
+            # The update repeats "still claimable": SQLite has no row locks, so a cancel_job committed between
             # the select and here has already marked these items cancelled and must not be overwritten.
             rows = s.scalars(update(JobItemRow)
-                             .where(JobItemRow.job_id == job_id, JobItemRow.idx.in_(ids), JobItemRow.status == PENDING)
-                             .values(status=RUNNING, started_at=now, attempts=JobItemRow.attempts + 1)
+                             .where(JobItemRow.job_id == job_id, JobItemRow.idx.in_(ids), _claimable(now))
+                             .values(status=RUNNING, started_at=now, attempts=JobItemRow.attempts + 1,
+                                     **_lease(owner, lease_s, now))
                              .returning(JobItemRow), execution_options={"synchronize_session": False}).all()
             return sorted((_item(r) for r in rows), key=lambda it: it.idx)
 
+    def claim_item(self, job_id: str, idx: int, owner: str | None = None,
+                   lease_s: float | None = None) -> ItemRecord | None:
+        """Claim one item (as :meth:`claim_items`: pending, or running under an expired lease) atomically;
+        the item, or None if it is not claimable (done, cancelled, or held by a live owner)."""
+        now = time.time()
+        with self._session.begin() as s:
+            row = s.scalars(update(JobItemRow)
+                            .where(JobItemRow.job_id == job_id, JobItemRow.idx == idx, _claimable(now))
+                            .values(status=RUNNING, started_at=now, attempts=JobItemRow.attempts + 1,
+                                    **_lease(owner, lease_s, now))
+                            .returning(JobItemRow), execution_options={"synchronize_session": False}).first()
+            return _item(row) if row is not None else None
+
+    def renew_leases(self, owner: str, keys: Iterable[tuple[str, int]], lease_s: float) -> int:
+        """Extend the leases ``owner`` holds on these (job id, index) items to now + ``lease_s``; how many
+        it still held (an item re-queued after its lease expired is not taken back)."""
+        keys = list(keys)
+        if not keys:
+            return 0
+        n = 0
+        with self._session.begin() as s:
+            for job_id in {j for j, _ in keys}:
+                idxs = [i for j, i in keys if j == job_id]
+                n += s.execute(update(JobItemRow)
+                               .where(JobItemRow.job_id == job_id, JobItemRow.idx.in_(idxs),
+                                      JobItemRow.status == RUNNING, JobItemRow.lease_owner == owner)
+                               .values(lease_expires=time.time() + lease_s)).rowcount
+        return n
+
+    def sweep_expired(self, backend: str | None = None, max_attempts: int = 3,
+                      now: float | None = None) -> tuple[list[tuple[str, int]], list[tuple[str, int]]]:
+        """Put the running items whose lease expired back to pending; (re-queued, failed) as (job id, index).
+
+        An item that has already been claimed ``max_attempts`` times is failed instead ("its worker was lost
+        N times": e.g. a submission that gets its worker killed every time). Idempotent and safe with several
+        sweepers at once: each item is taken by one conditional UPDATE, so it is re-queued (and re-sent) once.
+        ``backend`` limits the sweep to that executor's jobs (``"local"``: also those without a backend).
+        """
+        now = time.time() if now is None else now
+        expired = and_(JobItemRow.status == RUNNING, JobItemRow.lease_expires.is_not(None),
+                       JobItemRow.lease_expires < now)
+        with self._session() as s:
+            q = select(JobItemRow.job_id, JobItemRow.idx, JobItemRow.attempts).where(expired)
+            if backend is not None:
+                q = q.join(JobRow, JobRow.id == JobItemRow.job_id).where(_backend_is(backend))
+            candidates = s.execute(q.order_by(JobItemRow.job_id, JobItemRow.idx)).all()
+        requeued, failed = [], []
+        for job_id, idx, attempts in candidates:
+            with self._session.begin() as s:
+                where = (JobItemRow.job_id == job_id, JobItemRow.idx == idx, expired)
+                if attempts >= max_attempts:
+                    msg = f"its worker was lost {attempts} times (lease expired); not tried again"
+                    res = s.execute(update(JobItemRow).where(*where)
+                                    .values(status=FAILED, message=msg, finished_at=now, lease_owner=None,
+                                            lease_expires=None))
+                    if res.rowcount == 1:
+                        row = s.get(JobRow, job_id, with_for_update=True)
+                        row.done += 1
+                        row.failed += 1
+                        row.updated_at = now
+                        failed.append((job_id, idx))
+                else:
+                    res = s.execute(update(JobItemRow).where(*where)
+                                    .values(status=PENDING, started_at=None, lease_owner=None, lease_expires=None))
+                    if res.rowcount == 1:
+                        requeued.append((job_id, idx))
+        return requeued, failed
+
     def finish_item(self, job_id: str, idx: int, status: str, message: str = "",
                     t_stop: float | None = None, metrics: Any = None) -> JobRecord | None:
-        """Record an item's result and count it; ignored unless the item is running.
+        """Record an item's result and count it, once: ignored if the item already has a result.
 
-        Returns the job's updated record (None if the result was ignored,
-        e.g. because the job was cancelled meanwhile).
+        The first result of an item that was claimed wins, whoever sends it: the worker holding the lease, or
+        one whose lease expired meanwhile (the item then re-queued or claimed again), so an item graded twice
+        is still stored and counted once. Returns the job's updated record (None if the result was ignored:
+        the item was already finished, or cancelled with its job).
         """
         if status in (PENDING, RUNNING):
             raise ValueError(f"a finished item needs a terminal status, got {status!r}")
         now = time.time()
         with self._session.begin() as s:
             res = s.execute(update(JobItemRow)
-                            .where(JobItemRow.job_id == job_id, JobItemRow.idx == idx, JobItemRow.status == RUNNING)
+                            .where(JobItemRow.job_id == job_id, JobItemRow.idx == idx,
+                                   JobItemRow.status.in_((PENDING, RUNNING)), JobItemRow.attempts > 0)
                             .values(status=status, message=message or "", finished_at=now,
+                                    lease_owner=None, lease_expires=None,
                                     t_stop=t_stop if t_stop is None or math.isfinite(t_stop) else None,
                                     metrics=_clean(metrics)))
             if res.rowcount != 1:
