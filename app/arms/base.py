@@ -219,13 +219,12 @@ class Model(ABC):
     def solve_mass(self, q: np.ndarray, qd: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """M(q)^-1 rhs, refusing a singular or non-positive-definite M."""
         m = self.mass_matrix(q, qd)
-        scale = float(np.max(np.abs(m))) if np.all(np.isfinite(m)) else np.nan
-        if not np.all(np.isfinite(rhs)) or (scale > 0 and float(np.max(np.abs(rhs))) > 1e12 * scale):
-            # Not a fault of M: the state has run away (an unstable loop), so the forces overflow.
-            speed = ", ".join(f"{v:.3g}" for v in qd)
-            raise RunawayMotion(f"{self.name}: the motion ran away (velocity qd = [{speed}]), so the forces "
-                                "overflow; the closed loop is unstable", q, qd)
         if self.n == 1:
+            force = float(np.max(np.abs(rhs)))
+            if np.isfinite(m[0, 0]) and m[0, 0] > 0 and force > 1e12 * m[0, 0]:
+                # Not a fault of M: the state has run away (an unstable loop), so the forces overflow.
+                raise RunawayMotion(f"{self.name}: the motion ran away (velocity qd = {float(qd[0]):.3g}), so "
+                                    "the forces overflow; the closed loop is unstable", q, qd)
             if not m[0, 0] > 1e-12 * max(1.0, abs(float(np.max(np.abs(rhs))))) or not np.isfinite(m[0, 0]):
                 raise SingularMassMatrix(
                     f"{self.name}: mass M = {m[0, 0]:.6g} is not positive at q = {q.tolist()}, qd = {qd.tolist()}",
