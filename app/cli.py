@@ -6,6 +6,8 @@
 * ``python -m app sweep SWEEP.json --out results.csv`` -- a parameter sweep on local worker processes;
 * ``python -m app grade EXERCISE SUBMISSION.py [--format text|gradescope|prairielearn]`` -- autograde a file.
 * ``python -m app grade-batch EXERCISE DIR --out grades.csv [--roster R.csv] [--workers N]`` -- a whole class;
+* ``python -m app jobs list|show|resume|retry [JOB_ID]`` -- inspect a database's jobs, resume stalled ones,
+  retry failed items;
 * ``python -m app settings`` -- every LAB_* setting with its default and meaning (docs/settings.md).
 
 Exit status: 0 done, 1 not full marks / failed items, 2 bad input, 3 the machine cannot do it
@@ -378,6 +380,151 @@ def _report_stall(store: Any, job_id: str, entries: Any, why: str, backend: str)
     print(f"  ({hint}; LAB_STALL_S or --stall-timeout sets how long to wait)", file=sys.stderr)
 
 
+def _open_store(args: argparse.Namespace) -> Any:
+    """The store of ``--database`` (default LAB_DATABASE_URL, LAB_DATABASE_SCHEMA); a StorageError if unreachable."""
+    from app.settings import Settings
+    from app.store import Store
+    from app.store.preflight import StorageError, describe_db_error
+
+    settings = Settings()
+    url = args.database or settings.database_url
+    try:
+        store = Store(url, settings.database_schema if args.database is None else None)
+        store.create_all()
+    except Exception as exc:  # noqa: BLE001 - one line, whatever the driver raised
+        raise StorageError(describe_db_error(url, exc)) from None
+    return store
+
+
+def _ago(t: float | None, now: float) -> str:
+    if t is None:
+        return "-"
+    d = t - now
+    return f"in {d:.0f} s" if d >= 0 else f"expired {-d:.0f} s ago"
+
+
+def _item_name(it: Any) -> str:
+    p = it.params if isinstance(it.params, dict) else {}
+    name = p.get("filename") or ""
+    who = p.get("student_id")
+    if who and who not in name:
+        name = f"{name} ({who})" if name else str(who)
+    return name or json.dumps(it.params, default=str)[:40]
+
+
+def _jobs(args: argparse.Namespace) -> int:
+    """``jobs list|show|resume|retry``: inspect the jobs of a database, resume stalled ones, retry failed items."""
+    from app.store.preflight import StorageError
+
+    try:
+        store = _open_store(args)
+    except StorageError as exc:
+        print(f"cannot open the job database: {exc}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    try:
+        return _jobs_command(args, store)
+    finally:
+        store.close()
+
+
+def _jobs_command(args: argparse.Namespace, store: Any) -> int:
+    now = time.time()
+    if args.jobs_command == "list":
+        jobs = store.list_jobs(limit=args.limit)
+        if not jobs:
+            print("no jobs", file=sys.stderr)
+            return 0
+        print(f"{'id':32}  {'kind':8}  {'backend':7}  {'state':11}  {'done':>5}  {'failed':>6}  {'running':>7}  "
+              f"{'pending':>7}  {'stalled':>7}  total")
+        for j in jobs:
+            c = store.job_summary(j.id, now)
+            graded = sum(v for k, v in c.items() if k not in ("pending", "running", "failed", "cancelled", "stalled"))
+            print(f"{j.id:32}  {j.kind:8}  {j.backend or 'local':7}  {j.status:11}  {graded:>5}  "
+                  f"{c.get('failed', 0):>6}  {c.get('running', 0):>7}  {c.get('pending', 0):>7}  "
+                  f"{c['stalled']:>7}  {j.total}")
+        return 0
+    job = store.get_job(args.job_id)
+    if job is None:
+        print(f"no job {args.job_id!r} in {store.url.split('@')[-1]} (python -m app jobs list shows them)",
+              file=sys.stderr)
+        return 2
+    if args.jobs_command == "show":
+        c = store.job_summary(job.id, now)
+        print(f"job {job.id}: {job.kind}, backend {job.backend or 'local'}, {job.status}, {job.done}/{job.total} "
+              f"finished, {job.failed} failed, {c['stalled']} stalled" + (f" -- {job.error}" if job.error else ""))
+        print(f"{'item':>4}  {'file / student':30}  {'state':9}  {'lease owner':40}  {'lease':22}  attempts  error")
+        for it in store.items(job.id):
+            error = it.message if it.status == "failed" else ""
+            print(f"{it.idx:>4}  {_item_name(it)[:30]:30}  {it.status:9}  {(it.lease_owner or '-')[:40]:40}  "
+                  f"{_ago(it.lease_expires, now):22}  {it.attempts:>8}  {error}")
+        return 0
+    backend = args.backend or (job.backend or "local")
+    if args.jobs_command == "retry":
+        try:
+            idxs = store.retry_items(job.id, args.item)
+        except ValueError as exc:  # cancelled
+            print(exc, file=sys.stderr)
+            return 2
+        if not idxs:
+            print(f"job {job.id}: {'none of those items' if args.item else 'no item'} has failed; nothing to retry",
+                  file=sys.stderr)
+            return 2
+        print(f"job {job.id}: {len(idxs)} failed item(s) back to pending: {', '.join(map(str, idxs[:50]))}",
+              file=sys.stderr)
+        job = store.get_job(job.id)
+    elif job.status == "cancelled":
+        print(f"job {job.id} was cancelled; nothing to resume", file=sys.stderr)
+        return 2
+    return _run_job(store, job, backend, args)
+
+
+def _run_job(store: Any, job: Any, backend: str, args: argparse.Namespace) -> int:
+    """Run a job's claimable items: in this process's pool until the job ends (local), or send them (celery)."""
+    from app.settings import Settings
+
+    settings = Settings()
+    if backend == "celery":
+        from app.jobs import CeleryJobExecutor
+
+        executor = CeleryJobExecutor(store)
+        try:
+            sent = executor.resume_job(job.id)
+        except RuntimeError as exc:
+            print(f"nothing sent: {exc}", file=sys.stderr)
+            return EXIT_UNAVAILABLE
+        finally:
+            executor.shutdown()
+        rec = store.get_job(job.id)
+        print(f"job {job.id}: {len(sent)} item(s) sent to the Celery workers; now {rec.status}", file=sys.stderr)
+        return 0
+    from app.jobs import LocalJobExecutor, LocalProcessPool
+
+    if args.workers is not None and args.workers < 1:
+        print(f"--workers must be at least 1, got {args.workers}", file=sys.stderr)
+        return 2
+    if job.kind == "grading":
+        from app.grading import grading_availability
+
+        status = grading_availability(refresh=True)
+        if not status["available"]:
+            print(f"nothing graded: {status['reason']}", file=sys.stderr)
+            return EXIT_UNAVAILABLE
+    pool = LocalProcessPool(args.workers or settings.workers, prestart=True)
+    executor = LocalJobExecutor(store, pool)
+    executor.start()
+    executor.adopt(job.id)
+    stall_s = args.stall_timeout if args.stall_timeout is not None else settings.stall_s
+    try:
+        if not _follow(executor, job.id, job.total, pool, stall_s=stall_s):
+            return 130
+    except _Stalled as exc:
+        _report_stall(store, job.id, [], str(exc), backend)
+        return EXIT_UNAVAILABLE
+    rec = store.get_job(job.id)
+    print(f"job {job.id}: {rec.status}, {rec.done}/{rec.total} finished, {rec.failed} failed", file=sys.stderr)
+    return 1 if rec.failed else 0
+
+
 def _settings(args: argparse.Namespace) -> int:
     """``settings``: every LAB_* variable with its default and meaning (docs/settings.md is this output)."""
     from app.settings import settings_markdown
@@ -446,6 +593,45 @@ def build_parser() -> argparse.ArgumentParser:
                     help="give up (exit status 3, naming the unfinished items) after S seconds without progress "
                          "(default: LAB_STALL_S)")
     gb.set_defaults(func=_grade_batch)
+    jb = sub.add_parser("jobs", help="list or show the jobs of a database, resume stalled ones, retry failed items")
+
+    def job_options(p: argparse.ArgumentParser, names: tuple[str, ...], suppress: bool) -> None:
+        # Given to `jobs` itself (so `python -m app jobs --database URL list` works) and to each action with
+        # SUPPRESS defaults (so `jobs list --database URL` works too, without resetting the other's value).
+        d = (lambda v: argparse.SUPPRESS) if suppress else (lambda v: v)
+        if "database" in names:
+            p.add_argument("--database", default=d(None), help="the job database URL (default: LAB_DATABASE_URL)")
+        if "limit" in names:
+            p.add_argument("--limit", type=int, default=d(100), help="list: the newest N jobs (default 100)")
+        if "item" in names:
+            p.add_argument("--item", type=int, action="append", default=d(None), metavar="N",
+                           help="retry: only this item index (repeatable; default: every failed item)")
+        if "backend" in names:
+            p.add_argument("--backend", choices=["local", "celery"], default=d(None),
+                           help="resume/retry: local grades the items in this process's worker pool until the job "
+                                "ends; celery sends them to the Celery workers (default: the job's own backend)")
+        if "workers" in names:
+            p.add_argument("--workers", type=int, default=d(None),
+                           help="with local: worker processes (default: LAB_WORKERS or all cores)")
+        if "stall" in names:
+            p.add_argument("--stall-timeout", type=float, default=d(None), metavar="S",
+                           help="with local: give up (exit status 3) after S seconds without progress "
+                                "(default: LAB_STALL_S)")
+
+    run_opts = ("database", "backend", "workers", "stall")
+    job_options(jb, ("database", "limit", "item", *run_opts[1:]), suppress=False)
+    jsub = jb.add_subparsers(dest="jobs_command", required=True)
+    jl = jsub.add_parser("list", help="every job: id, kind, backend, state, items done/failed/running/pending/stalled")
+    job_options(jl, ("database", "limit"), suppress=True)
+    js = jsub.add_parser("show", help="one job's items: file/student, state, lease owner and expiry, attempts, error")
+    job_options(js, ("database",), suppress=True)
+    jr = jsub.add_parser("resume", help="re-queue a job's stalled items (expired leases) and run what is pending")
+    job_options(jr, run_opts, suppress=True)
+    jt = jsub.add_parser("retry", help="put a job's failed items back to pending and run them")
+    job_options(jt, (*run_opts, "item"), suppress=True)
+    for p in (js, jr, jt):
+        p.add_argument("job_id", help="the job's id (python -m app jobs list)")
+    jb.set_defaults(func=_jobs)
     st = sub.add_parser("settings", help="list every LAB_* environment variable with its default and meaning")
     st.set_defaults(func=_settings)
     return parser

@@ -171,3 +171,20 @@ COURSE_ERRORS: dict = {
               "anonymous client address; the anonymous share of the graders is full); see Retry-After"),
     503: _err("the grading backend is unavailable, or the grading queue is full (see Retry-After)"),
 }
+
+
+class RetryIn(_Strict):
+    """Which failed items of a batch or regrade to grade again (default: every failed one)."""
+
+    items: Optional[list[int]] = Field(None, description="item indices (the order of the batch's results)",
+                                       max_length=100_000)
+
+
+class RetryOut(BaseModel):
+    """Failed items put back to pending and queued again."""
+
+    job_id: str
+    requeued: int = Field(description="how many items were re-queued")
+    items: list[int] = Field(description="their indices")
+    status: str = Field(description="the job's status now")
+    status_url: str

@@ -12,7 +12,8 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import PlainTextResponse
 
 from app.api.auth_routes import course_service, principal
-from app.api.course_schemas import COURSE_ERRORS, AssignmentIn, AssignmentPatch, assignment_columns
+from app.api.course_schemas import (COURSE_ERRORS, AssignmentIn, AssignmentPatch, RetryIn, RetryOut,
+                                    assignment_columns)
 from app.course.service import CourseError, Principal
 
 __all__ = ["router", "instructor"]
@@ -129,6 +130,14 @@ def batch_status(job_id: str, request: Request) -> dict[str, Any]:
 @router.delete("/batches/{job_id}", summary="Cancel a batch or regrade")
 def cancel_batch(job_id: str, request: Request) -> dict[str, Any]:
     return course_service(request).cancel_batch(job_id)
+
+
+@router.post("/jobs/{job_id}/retry", status_code=202, response_model=RetryOut,
+             summary="Grade the failed items of a batch or regrade again")
+def retry_job(job_id: str, request: Request, body: Optional[RetryIn] = None) -> dict[str, Any]:
+    """Puts the failed items (all, or `items`) back to pending and queues them; graded items are kept.
+    404 unknown job, 409 nothing failed (or the job was cancelled)."""
+    return course_service(request).retry_batch(job_id, body.items if body is not None else None)
 
 
 @router.post("/exercises/{exercise_id}/regrade", status_code=202, summary="Regrade every submission of an exercise")

@@ -1055,6 +1055,43 @@ class CourseService:
             raise CourseError(409, ("path", "job_id"), f"job {job_id} has already ended", "conflict")
         return self.batch_status(job_id)
 
+    def retry_batch(self, job_id: str, items: Optional[list[int]] = None) -> dict[str, Any]:
+        """Grade a batch's or regrade's failed items again (all, or those of ``items``), not the whole job.
+
+        404 for an unknown job, 409 when none of the items asked for has failed (or the job was cancelled),
+        422 for an index the job does not have, 503 when the executor cannot take them."""
+        self._course_job(job_id)
+        executor = self._need_executor()
+        prog = executor.progress(job_id)
+        if prog is None:
+            raise _not_found(("path", "job_id"), f"no batch or regrade job {job_id!r}")
+        if items is not None:
+            bad = sorted({i for i in items if i < 0 or i >= prog.total})
+            if bad:
+                raise CourseError(422, ("body", "items"), f"job {job_id} has items 0..{prog.total - 1}; "
+                                  f"no item {', '.join(map(str, bad[:10]))}")
+        if self.settings.grading_backend == "local":
+            self.require_grading()
+        retry = getattr(executor, "retry", None)
+        if retry is None:
+            raise CourseError(503, (), "this job backend cannot retry items", "unavailable")
+        try:
+            idxs = retry(job_id, items)
+        except ValueError as exc:  # cancelled
+            raise CourseError(409, ("path", "job_id"), str(exc), "conflict") from None
+        except RuntimeError as exc:  # the Celery broker is down (the items stay pending)
+            raise CourseError(503, (), f"the grading workers are not reachable: {exc}", "unavailable") from None
+        if idxs is None:
+            raise _not_found(("path", "job_id"), f"no batch or regrade job {job_id!r}")
+        if not idxs:
+            which = "none of the items asked for" if items is not None else "no item"
+            raise CourseError(409, ("path", "job_id"), f"{which} of job {job_id} has failed: nothing to retry",
+                              "conflict")
+        rec = executor.progress(job_id)
+        return {"job_id": job_id, "requeued": len(idxs), "items": idxs,
+                "status": rec.status if rec is not None else "queued",
+                "status_url": f"/api/instructor/batches/{job_id}"}
+
     def _job_results(self, job_id: str) -> list[dict[str, Any]]:
         from app.course import batch
 

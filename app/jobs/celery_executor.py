@@ -405,6 +405,42 @@ class CeleryJobExecutor:
             log.info("re-sent the unfinished items of %d job(s): %s", len(ids), ", ".join(ids))
         return ids
 
+    def _limit(self, job_id: str) -> Optional[float]:
+        job = self.store.get_job(job_id)
+        return job.time_limit_s if job is not None and job.time_limit_s is not None else self.time_limit_s
+
+    def retry(self, job_id: str, indices: list[int] | None = None) -> list[int] | None:
+        """Put the job's failed items (or those of ``indices`` that failed) back to pending and send their
+        messages again; their indices, ``[]`` if none had failed, None for an unknown job.
+
+        Raises ValueError for a cancelled job, :class:`BrokerUnavailable` when the messages could not be sent
+        (the items stay pending: ``python -m app jobs resume JOB_ID`` sends them later)."""
+        idxs = self.store.retry_items(job_id, indices)
+        if idxs:
+            try:
+                self._send(job_id, idxs, self._limit(job_id))
+            except Exception as exc:  # noqa: BLE001
+                raise BrokerUnavailable(f"the Celery broker is unreachable ({type(exc).__name__}: {exc}); "
+                                        f"{len(idxs)} item(s) are pending but not sent") from exc
+        return idxs
+
+    def resume_job(self, job_id: str) -> list[int]:
+        """One job's recovery: sweep expired leases (re-sending those items), then send a message for each
+        item still pending; the indices sent. A job with nothing left to run is closed.
+
+        An item whose message is still queued is then sent twice: graded twice, stored once."""
+        swept = {i for j, i in self.sweeper.sweep() if j == job_id}
+        pending = [it.idx for it in self.store.items(job_id) if it.status == PENDING and it.idx not in swept]
+        if pending:
+            try:
+                self._send(job_id, pending, self._limit(job_id))
+            except Exception as exc:  # noqa: BLE001
+                raise BrokerUnavailable(f"the Celery broker is unreachable ({type(exc).__name__}: {exc})") from exc
+        counts = self.store.count_items(job_id)
+        if not counts.get(PENDING, 0) and not counts.get(RUNNING, 0):
+            _maybe_finish(self.store, job_id)
+        return sorted(swept | set(pending))
+
     def shutdown(self) -> None:
         """Stop sending; the workers keep processing what is queued (they are not ours to stop)."""
         self.sweeper.stop()

@@ -208,6 +208,23 @@ class LocalJobExecutor:
         self._events.put(("wake",))
         return ids
 
+    def retry(self, job_id: str, indices: Sequence[int] | None = None) -> list[int] | None:
+        """Put the job's failed items (or those of ``indices`` that failed) back to pending and run them
+        again (:meth:`Store.retry_items`); their indices, ``[]`` if none had failed, None for an unknown job.
+
+        Raises ValueError for a cancelled job."""
+        idxs = self.store.retry_items(job_id, indices)
+        if idxs:
+            self.adopt(job_id)
+        return idxs
+
+    def adopt(self, job_id: str) -> None:
+        """Run a job's claimable items (pending, or running under an expired lease) on this executor, and
+        close the job when none is left: ``python -m app jobs resume``, or a retried job."""
+        with self._lock:
+            self._active.setdefault(job_id, {})
+        self._events.put(("wake",))
+
     def shutdown(self) -> None:
         self._stop.set()
         self._events.put(("wake",))

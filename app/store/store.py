@@ -508,3 +508,59 @@ class Store:
         with self._session() as s:
             return dict(s.execute(select(JobItemRow.status, func.count()).where(JobItemRow.job_id == job_id)
                                   .group_by(JobItemRow.status)).all())
+
+    # -- retry and inspection ------------------------------------------------
+    def retry_items(self, job_id: str, indices: Iterable[int] | None = None) -> list[int] | None:
+        """Put a job's failed items (all, or those of ``indices`` that failed) back to pending; their indices.
+
+        Only ``failed`` items are touched (a graded, ``ok`` ... or cancelled item never is): their message,
+        result, lease and attempts are cleared (a retried item gets a fresh LAB_LEASE_MAX_ATTEMPTS budget),
+        the job's counters are recounted, and a job that had ended (``done`` or ``failed``) is reopened as
+        ``queued`` so that an executor runs the items again (:meth:`app.jobs.LocalJobExecutor.retry`,
+        :meth:`app.jobs.CeleryJobExecutor.retry`) and a restarted server resumes it. Returns None for an
+        unknown job, ``[]`` when there is nothing to retry.
+
+        Raises
+        ------
+        ValueError
+            The job was cancelled (its failed items stay as they are).
+        """
+        now = time.time()
+        with self._session.begin() as s:
+            row = s.get(JobRow, job_id, with_for_update=True)
+            if row is None:
+                return None
+            if row.status == "cancelled":
+                raise ValueError(f"job {job_id} was cancelled; its items are not retried")
+            where = [JobItemRow.job_id == job_id, JobItemRow.status == FAILED]
+            if indices is not None:
+                wanted = sorted({int(i) for i in indices})
+                if not wanted:
+                    return []
+                where.append(JobItemRow.idx.in_(wanted))
+            idxs = sorted(s.scalars(update(JobItemRow).where(*where)
+                                    .values(status=PENDING, message="", t_stop=None, metrics=None, attempts=0,
+                                            started_at=None, finished_at=None, lease_owner=None,
+                                            lease_expires=None)
+                                    .returning(JobItemRow.idx), execution_options={"synchronize_session": False}))
+            if not idxs:
+                return []
+            counts = dict(s.execute(select(JobItemRow.status, func.count()).where(JobItemRow.job_id == job_id)
+                                    .group_by(JobItemRow.status)).all())
+            row.done = sum(v for k, v in counts.items() if k not in (PENDING, RUNNING))
+            row.failed = counts.get(FAILED, 0)
+            if row.status in ("done", "failed"):
+                row.status, row.finished_at, row.error = "queued", None, None
+            row.updated_at = now
+            return idxs
+
+    def job_summary(self, job_id: str, now: float | None = None) -> dict[str, int]:
+        """Items per status of a job plus ``stalled``: running items whose lease has expired (their worker is
+        gone; a sweep or ``python -m app jobs resume`` re-queues them)."""
+        now = time.time() if now is None else now
+        counts = self.count_items(job_id)
+        with self._session() as s:
+            stalled = s.scalar(select(func.count()).select_from(JobItemRow).where(
+                JobItemRow.job_id == job_id, JobItemRow.status == RUNNING, JobItemRow.lease_expires.is_not(None),
+                JobItemRow.lease_expires < now)) or 0
+        return {**counts, "stalled": int(stalled)}

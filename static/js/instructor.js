@@ -235,6 +235,7 @@ async function pollBatch() {
 function finishBatch(p) {
   $("batch-btn").disabled = false;
   $("batch-cancel").hidden = true;
+  $("batch-retry").hidden = !(p.failed > 0 && p.status !== "cancelled");
   document.body.dataset.batchStatus = p.status;
   const results = p.results || [];
   if (results.length) {
@@ -253,6 +254,22 @@ async function cancelBatch() {
   if (!state.job) return;
   try { await request("DELETE", `/api/instructor/batches/${encodeURIComponent(state.job)}`); $("batch-status").textContent = "Cancelling…"; }
   catch (err) { fail("batch-error", err); }
+}
+
+// Grade the failed items again (POST /api/instructor/jobs/{id}/retry): the graded ones are kept.
+async function retryBatch() {
+  if (!state.job) return;
+  $("batch-retry").disabled = true;
+  try {
+    const res = await request("POST", `/api/instructor/jobs/${encodeURIComponent(state.job)}/retry`);
+    $("batch-retry").hidden = true;
+    $("batch-cancel").hidden = false;
+    $("batch-btn").disabled = true;
+    delete document.body.dataset.batchStatus;
+    $("batch-status").textContent = `${res.requeued} failed item(s) queued again…`;
+    pollBatch();
+  } catch (err) { fail("batch-error", err); }
+  finally { $("batch-retry").disabled = false; }
 }
 
 // -- assignments ------------------------------------------------------------------------------------
@@ -367,6 +384,7 @@ async function main() {
   $("roster-form").addEventListener("submit", importRoster);
   $("batch-form").addEventListener("submit", uploadBatch);
   $("batch-cancel").addEventListener("click", cancelBatch);
+  $("batch-retry").addEventListener("click", retryBatch);
   $("student-form").addEventListener("submit", showStudent);
   $("grades-refresh").addEventListener("click", loadGradebook);
   $("assign-form").addEventListener("submit", createAssignment);
