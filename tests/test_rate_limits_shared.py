@@ -307,3 +307,19 @@ def test_two_server_processes_share_the_limit(tmp_path, redis_prefix):
     finally:
         for proc in procs:
             stop_process(proc)
+
+
+def test_health_says_whether_the_sign_in_store_answers(tmp_path, redis_prefix):
+    """/api/health: memory:// counts in the process; a shared Redis that answers is fine; one that does not
+    puts the server in "degraded" (sign-in is refused meanwhile), without a 503 (the database is fine)."""
+    url, prefix = redis_prefix
+    for storage, shared, available in (("memory://", False, True), (url, True, True), (DOWN, True, False)):
+        settings = settings_for(tmp_path / storage.split(":")[0] / str(available), workers=1,
+                                instructor_token=TOKEN, rate_limit_storage=storage, rate_limit_key_prefix=prefix)
+        with client_for(settings) as c:
+            r = c.get("/api/health")
+            assert r.status_code == 200, r.text
+            body = r.json()
+            assert body["sign_in"]["shared"] is shared and body["sign_in"]["available"] is available, body
+            if not available:
+                assert body["status"] == "degraded" and "LAB_RATE_LIMIT_STORAGE" in body["sign_in"]["reason"]

@@ -37,7 +37,8 @@ def health(request: Request, response: Response) -> dict[str, Any]:
     course = getattr(request.app.state, "course", None)
     if course is not None:
         body["grading"] = course.grading_status()
-        if not body["grading"]["available"]:
+        body["sign_in"] = course.sign_in_status()
+        if not body["grading"]["available"] or not body["sign_in"]["available"]:
             body["status"] = "degraded"
     if not body["database"]["writable"]:
         response.status_code = 503

@@ -51,13 +51,21 @@ class GradingHealth(BaseModel):
     reason: str = Field(description="one sentence: what runs, or why nothing may")
 
 
+class SignInHealth(BaseModel):
+    shared: bool = Field(description="the sign-in limits are counted in a Redis shared by every server process")
+    available: bool = Field(description="that store answers (always true for memory://); while it does not, "
+                                        "sign-in answers 503")
+    reason: str = Field(description="one sentence: where the limits are counted, or why sign-in is refused")
+
+
 class Health(BaseModel):
     status: Literal["ok", "degraded"] = Field(
-        "ok", description="degraded: the database does not take writes (the answer is then a 503) or grading "
-                          "is unavailable")
+        "ok", description="degraded: the database does not take writes (the answer is then a 503), grading "
+                          "is unavailable, or the shared store of the sign-in limits does not answer")
     version: str
     database: DatabaseHealth
     grading: Optional[GradingHealth] = None
+    sign_in: Optional[SignInHealth] = None
     workers: int = Field(description="simulation worker processes")
     jobs_active: int = Field(description="jobs queued or running in this server")
 

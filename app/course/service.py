@@ -217,6 +217,14 @@ def _error_view(exc: BaseException) -> dict[str, Any]:
     return {"status": exc.status, "message": message, "detail": detail}
 
 
+def _storage_answers(limiter: Any) -> bool:
+    """Whether a shared limiter's storage answers a ping (limits' ``Storage.check``); False on any error."""
+    try:
+        return bool(limiter.storage.check())
+    except Exception:  # noqa: BLE001 - a health probe reports, it never raises
+        return False
+
+
 def _iso(t: float) -> str:
     from datetime import datetime, timezone
 
@@ -269,7 +277,7 @@ class CourseService:
         # Sign-in limits an attacker cannot turn against a user: failures count per (id, address) pair and
         # per address; per id alone (an attacker spread over addresses) they only add a short, growing delay.
         # LAB_RATE_LIMIT_STORAGE: in this process (memory://) or shared by every process using one Redis.
-        limits = LimitStorage(settings.rate_limit_storage, settings.rate_limit_key_prefix)
+        limits = self._limits = LimitStorage(settings.rate_limit_storage, settings.rate_limit_key_prefix)
         self.pair_limiter = limits.rate_limiter("pair", settings.login_max_failures, settings.login_window_s)
         self.client_limiter = limits.rate_limiter("client", settings.login_max_failures_per_client,
                                                   settings.login_window_s)
@@ -612,6 +620,17 @@ class CourseService:
     def grading_status(self) -> dict[str, Any]:
         """The grader's availability (``available``, ``level``, ``required``, ``reason``) for /api/health."""
         return self.availability()
+
+    def sign_in_status(self) -> dict[str, Any]:
+        """Where the sign-in limits count (``shared``: one Redis for every process) and whether that store
+        answers now; sign-in fails closed (503) while it does not, so /api/health says so."""
+        shared = self._limits.shared
+        ok = not shared or all(_storage_answers(lim) for lim in (self.pair_limiter, self.client_limiter,
+                                                                 self.id_delay))
+        reason = ("counted in this process (LAB_RATE_LIMIT_STORAGE=memory://)" if not shared
+                  else "counted in the shared Redis of LAB_RATE_LIMIT_STORAGE" if ok
+                  else "the Redis of LAB_RATE_LIMIT_STORAGE does not answer: sign-in is refused (503) until it does")
+        return {"shared": shared, "available": ok, "reason": reason}
 
     # -- grading: the fair queue (app/course/queue.py) ------------------------------------
     @staticmethod
