@@ -106,6 +106,8 @@ WRONG = {
                                   "sin(theta) where the answer has cos(theta)"),
     },
     "exercise_10_15": {
+        "forgot_lever_arm.py": (["steady-state error matches the simulated arm", "steady-state error at other arms and gains"], "your answer misses the factor l (4 of 5 factors right)"),
+        "forgot_mass_and_length.py": (["steady-state error matches the simulated arm", "steady-state error at other arms and gains"], "your answer misses the factor m"),
         "wrong_sign.py": (["steady-state error matches the simulated arm"], "your answer has the wrong sign"),
         "inertia_instead_of_weight.py": (["steady-state error matches the simulated arm",
                                           "steady-state error at other arms and gains"], "has the factor l twice"),
@@ -484,6 +486,7 @@ WRONG = {
                                     "S misses the term dM/dTheta u"),
     },
     "programming_exercise": {
+        "gains_swapped_in_law.py": (["initial errors decay critically damped and decoupled", "rejects a torque pulse"], "leaves the critically damped response"),
         "overfit_visible_region.py": (["another configuration (elbow down)"], "differs from that of the complete-model decoupling law"),
         "pd_without_model.py": (["initial errors decay critically damped and decoupled",
                                  "rejects a torque pulse",
@@ -542,7 +545,7 @@ CLOSE = {
     ("exercise_10_11", "overfit_clipped_velocity_v.py"), ("exercise_10_12", "overfit_gravity_in_box.py"),
     ("exercise_10_13", "overfit_clipped_angle_v.py"), ("exercise_10_14", "overfit_gravity_near_equilibrium.py"),
     ("exercise_10_14", "gravity_only_inside_visible_box.py"), ("exercise_10_16", "overfit_gravity_near_goal.py"),
-    ("exercise_10_16", "inverse_jacobian_law.py"),
+    ("exercise_10_16", "inverse_jacobian_law.py"), ("programming_exercise", "gains_swapped_in_law.py"),
     ("exercise_10_17", "overfit_unit_letters.py"), ("programming_exercise", "overfit_visible_region.py"),
 }
 
