@@ -80,8 +80,8 @@ def test_each_right_factor_earns_its_share(got, share, words):
 
 def test_a_product_the_factors_do_not_explain_earns_nothing():
     assert fit_factors(TRUTH + 0.01, TRUTH, FACTORS, VALUES, "your answer") is None
-    assert fit_factors(TRUTH * np.abs(np.cos(P["th"])) ** 0.0 * np.sign(np.sin(P["th"])), TRUTH, FACTORS,
-                       VALUES, "your answer") is None
+    assert fit_factors(np.full_like(TRUTH, 0.01), TRUTH, FACTORS, VALUES, "your answer") is None  # a constant
+    assert fit_factors(TRUTH * np.sign(np.sin(P["th"])), TRUTH, FACTORS, VALUES, "your answer") is None
 
 
 @pytest.mark.parametrize("ex_id", ["exercise_10_6", "exercise_10_15"])
@@ -130,15 +130,21 @@ def test_a_steady_state_answer_with_one_wrong_factor_gets_partial_credit():
 
 
 def test_numbers_fitted_to_the_cases_shown_get_no_credit_per_case():
-    """A table of the visible cases' answers (right there) is wrong elsewhere, explained by no factor."""
+    """An answer right at one case of a check (the formula where m_hat = 2, a number elsewhere) would
+    have earned half the check per case; no factor explains it, so it earns nothing."""
+    (check,) = [c for c in load_exercise("exercise_10_6").checks if c.name == "steady-state error at other parameters"]
+    assert [c["m_hat"] for c in check.cases] == [2.0, 0.5]  # the right formula at the first case only
     report = _grade("exercise_10_6", """
+        import math
         def steady_state_error(theta, m_hat, psi_m, l, g, kp):
-            return {0.8: 0.0235699, 1.5: -0.0173542}.get(m_hat, 0.01)
+            if m_hat == 2.0:
+                return psi_m * g * math.cos(theta) / (m_hat * l * kp)
+            return 0.01
         def worst_angle():
             return 0.0
-    """, ["steady-state error at other parameters"])
+    """, [check.name])
     (c,) = report.checks
-    assert c.points == 0.0
+    assert "matches" not in c.message and "factors right" not in c.message and c.points == 0.0, c.message
 
 
 @pytest.mark.parametrize("valid,share,missed", [

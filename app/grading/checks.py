@@ -26,7 +26,7 @@ from app.grading.checks_lyapunov import (LYAPUNOV_CHECK_TYPES, LyapunovControlLa
                                          LyapunovConvergesCheck, LyapunovDecreaseCheck, LyapunovPositiveCheck,
                                          LyapunovRateCheck, LyapunovRunsCheck)
 from app.grading.controllers import StudentControlLaw, StudentPartitioned
-from app.grading.expr import Term, diagnose_terms, evaluate, fit_factors, fit_terms
+from app.grading.expr import diagnose_terms, evaluate, fit_factors, fit_terms
 from app.grading.references import REFERENCES, simulate_trusted
 from app.grading.report import CheckResult
 from app.grading.runner import Session, StudentCodeError
@@ -489,7 +489,7 @@ def _run_expression(check: ExpressionCheck, ctx: Context) -> CheckResult:
         share = fit.share if fit is not None else 0.0
         if fit is not None:
             n_model = sum(1 for f in check.factors if f.in_model)
-            notes.insert(0, "; ".join(fit.notes) + f" ({n_model - len(fit.wrong)} of {n_model} factors right)")
+            notes.insert(0, "; ".join(fit.notes) + f" ({max(0, n_model - len(fit.wrong))} of {n_model} factors right)")
     elif passed < len(rows) and len(ratios) == len(rows) and np.ptp(ratios) < 1e-3 * max(1.0, abs(ratios[0])):
         r = ratios[0]
         if abs(r) < 1e-3:
@@ -555,7 +555,7 @@ def _run_closed_loop(check: ClosedLoopOdeCheck, ctx: Context) -> CheckResult:
     head = "; ".join(fit.notes) if fit is not None else "your closed-loop acceleration does not match"
     if fit is not None:
         n_model = sum(1 for t in terms if t.in_model)
-        head += f" ({n_model - len(fit.wrong)} of {n_model} terms right)"
+        head += f" ({max(0, n_model - len(fit.wrong))} of {n_model} terms right)"
     msg = (f"{head}: at {_at(check.args, samples, i)} you give {got[i]:.6g}, {_how_far_off(got[i], truth[i])} "
            f"({int(bad.sum())} of {check.samples} states differ)")
     return CheckResult(check.name, check.type, round(share * check.points, 6), check.points, False, msg,

@@ -158,7 +158,8 @@ def fit_factors(got: np.ndarray, truth: np.ndarray, factors: Sequence[Term], np_
     factor with a non-zero exponent is named (c = -1 missing, +1 twice, -2
     inverted, other c a wrong power; a wrong form ``variant_of`` a factor costs
     that factor); a constant multiplier k != 1 and a flipped sign count as one
-    wrong factor each. Returns None when the factors do not explain the answer.
+    wrong factor each. Returns None when the factors do not explain the answer, or when the answer
+    depends on none of them.
     """
     got, truth = np.asarray(got, dtype=float), np.asarray(truth, dtype=float)
     values = [np.broadcast_to(np.asarray(v, dtype=float), truth.shape) for v in np_values]
@@ -207,5 +208,8 @@ def fit_factors(got: np.ndarray, truth: np.ndarray, factors: Sequence[Term], np_
         notes.append(f"{what} has the wrong sign")
         wrong.append("the sign")
     n_model = sum(1 for t in factors if t.in_model)
+    missing = sum(1 for c, t in zip(coef[1:], factors) if t.in_model and abs(c + 1) < 1e-4)
+    if n_model and missing == n_model:
+        return None  # the answer depends on none of the factors (a constant, say): naming each explains nothing
     share = max(0.0, (n_model - len(wrong)) / n_model) if n_model else 0.0
     return TermFit(notes, wrong, share)
