@@ -23,6 +23,8 @@ from test_api_support import ROOT, clean_env, free_port, stop_process, wait_for_
 BWRAP = shutil.which("bwrap")
 needs_bwrap = pytest.mark.skipif(BWRAP is None and os.environ.get("CI") != "true",
                                  reason="bubblewrap makes the read-only and full file systems")
+# The whole file system as it is; the server dies with bwrap (stop_process signals bwrap, not the server).
+BWRAP_ROOT = [BWRAP or "bwrap", "--die-with-parent", "--dev-bind", "/", "/"]
 
 
 def _env(data: Path, **extra: str) -> dict[str, str]:
@@ -53,7 +55,7 @@ def test_a_data_folder_that_cannot_be_made_is_named_with_the_cause(tmp_path):
 def test_a_read_only_data_folder_is_named_with_the_cause(tmp_path):
     data = tmp_path / "data"
     data.mkdir()
-    line = _one_line(_serve([BWRAP, "--dev-bind", "/", "/", "--ro-bind", str(data), str(data), "--"], data))
+    line = _one_line(_serve([*BWRAP_ROOT, "--ro-bind", str(data), str(data), "--"], data))
     assert str(data) in line and "read-only" in line, line
 
 
@@ -62,8 +64,7 @@ def test_a_full_disk_at_start_is_named_with_the_cause(tmp_path):
     data = tmp_path / "data"
     data.mkdir()
     # 512 KiB: the database fits, but below the 1 MiB of free space a working server needs
-    line = _one_line(_serve([BWRAP, "--dev-bind", "/", "/", "--size", str(512 << 10), "--tmpfs", str(data), "--"],
-                            data))
+    line = _one_line(_serve([*BWRAP_ROOT, "--size", str(512 << 10), "--tmpfs", str(data), "--"], data))
     assert str(data) in line and "full" in line, line
 
 
@@ -73,7 +74,7 @@ def test_health_answers_503_while_the_disk_is_full_and_recovers(tmp_path):
     data.mkdir()
     port = free_port()
     r_info, w_info = os.pipe()
-    cmd = [BWRAP, "--dev-bind", "/", "/", "--size", str(24 << 20), "--tmpfs", str(data), "--info-fd", str(w_info),
+    cmd = [*BWRAP_ROOT, "--size", str(24 << 20), "--tmpfs", str(data), "--info-fd", str(w_info),
            "--", sys.executable, "-m", "app", "--port", str(port)]
     proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(data), pass_fds=(w_info,), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
