@@ -85,7 +85,7 @@ def test_worker_repeats_the_protocol_constants():
     tree = ast.parse((Path(protocol.__file__).parent / "_worker.py").read_text())
     consts = {t.id: n.value.value for n in tree.body if isinstance(n, ast.Assign)
               for t in n.targets if isinstance(t, ast.Name) and isinstance(n.value, ast.Constant)}
-    for name in ("REQ_HELLO", "REQ_CALL", "RESP_READY", "RESP_RESULT", "RESP_ERROR", "OFF_REQ_SEQ",
+    for name in ("REQ_HELLO", "REQ_CALL", "RESP_READY", "RESP_RESULT", "RESP_ERROR", "RESP_RESULTS", "OFF_REQ_SEQ",
                  "OFF_RESP_SEQ", "OFF_BOOT", "OFF_CPU", "OFF_WCPU", "BOOT_MAGIC", "OFF_REQ", "MAX_NDIM"):
         assert consts[name] == getattr(protocol, name), name
 

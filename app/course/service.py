@@ -54,8 +54,8 @@ from app.course.auth import (LimitStorage, RateLimitUnavailable, RosterError, ha
                              new_access_code, new_token, parse_roster, token_digest, verify_code)
 from app.course.queue import GradingJob, GradingQueue, ProgressFn, QueueRefused
 from app.course.render import render_statement
-from app.grading import (Exercise, ExerciseNotFound, GradingUnavailable, Report, grade, grading_availability,
-                         list_exercises, load_exercise)
+from app.grading import (Exercise, ExerciseNotFound, GradingUnavailable, Report, default_runner, grade,
+                         grading_availability, list_exercises, load_exercise)
 from app.grading.export import GRADEBOOK_FIELDS, to_gradescope, to_prairielearn, write_gradebook
 from app.settings import Settings
 from app.spreadsheet import write_csv
@@ -183,6 +183,17 @@ def _default_grader(exercise: Exercise, source: str, only: Optional[list[str]],
     return grade(exercise, source, only=only, time_limit=time_limit, progress=progress)
 
 
+def _warm_default_runner() -> None:
+    """Start the default runner's spare sandbox workers now, so the first grading does not wait for them."""
+    try:
+        runner = default_runner()
+    except GradingUnavailable:
+        return  # the health answer and every grading say why
+    warm = getattr(runner, "warm", None)
+    if warm is not None:
+        warm()
+
+
 def _keywords(fn: Callable[..., Any]) -> set[str]:
     """The keyword arguments ``fn`` takes (``{"*"}`` when it takes any)."""
     try:
@@ -302,6 +313,8 @@ class CourseService:
         self._instructor_token, self.instructor_token_file = token, path
         self.queue = self.grading_queue()
         self.queue.start()
+        if self.grader is _default_grader:
+            _warm_default_runner()
         print(first_start_message(path, new), file=sys.stderr, flush=True)
 
     def grading_queue(self) -> GradingQueue:

@@ -330,12 +330,20 @@ class SandboxAdapter:
     ----------
     limits
         An ``app.sandbox.Limits``; default: the sandbox's defaults.
+    spares
+        Workers started ahead of demand (default LAB_SANDBOX_SPARES).
     """
 
-    def __init__(self, limits: Any = None):
+    def __init__(self, limits: Any = None, spares: int | None = None):
         from app.sandbox import SandboxSessionRunner
 
-        self._runner = SandboxSessionRunner(limits)
+        if spares is None:
+            spares = SandboxSettings().sandbox_spares
+        self._runner = SandboxSessionRunner(limits, spares=spares)
+
+    def warm(self) -> None:
+        """Start the spare workers now (the server calls this at start-up)."""
+        self._runner.warm()
 
     def start(self, source: str, timeout: float | None = None) -> Session:
         try:

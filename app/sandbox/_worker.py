@@ -37,6 +37,7 @@ REQ_CALL = 2
 RESP_READY = 10
 RESP_RESULT = 11
 RESP_ERROR = 12
+RESP_RESULTS = 13
 OFF_REQ_SEQ = 0
 OFF_RESP_SEQ = 64
 OFF_BOOT = 128
@@ -312,6 +313,71 @@ def main():
     names = sorted(k for k, v in vars(module).items() if callable(v) and not k.startswith("_"))
     send_json(RESP_READY, {"functions": names[:200]})
 
+    def missing(name):
+        return {"kind": "missing", "type": "", "line": None, "traceback": "", "function": name,
+                "message": "the submission defines no function %r" % name}
+
+    def as_answer(name, res):
+        """The student's return value as a C-ordered float64 array, or an ERROR object."""
+        try:
+            if type(res) is ndarray:
+                arr = res
+            elif res is None:
+                raise _BadReturn("None (is a return statement missing?)")
+            elif isinstance(res, (int, float, bool, np.integer, np.floating, np.bool_, list, tuple, ndarray)):
+                arr = np.asarray(res)
+            else:
+                raise _BadReturn("a %s" % type(res).__name__)
+            # bool counts as 0/1, for yes/no functions (``return a * x > 0``)
+            if arr.dtype.kind not in "fiub":
+                raise _BadReturn("an array of dtype %s" % arr.dtype)
+            if arr.ndim > MAX_NDIM:
+                raise _BadReturn("an array with %d dimensions (at most %d allowed)" % (arr.ndim, MAX_NDIM))
+            if arr.size > max_values:
+                raise _BadReturn("%d numbers (at most %d allowed)" % (arr.size, max_values))
+            return np.asarray(arr, dtype=f64, order="C")  # (ascontiguousarray would make 0-d 1-d)
+        except _BadReturn as exc:
+            return {"kind": "bad_return", "type": "", "line": None, "traceback": "", "function": name,
+                    "message": "%s() returned %s, expected float numbers" % (name, exc)}
+        except BaseException as exc:
+            return {"kind": "bad_return", "type": type(exc).__name__, "line": None, "traceback": "",
+                    "function": name, "message": "%s() returned a value that is not an array of numbers: %s"
+                    % (name, str(exc)[:500])}
+
+    def call_batch(names, args):
+        """RESULTS frame for several functions called with the same arguments, in order (or the
+        ERROR frame of the first that fails, naming it): header (count = number of results) |
+        per result: ndim u32 and MAX_NDIM dims u32 | pad to 8 | the float64 data one after another."""
+        arrays = []
+        for n in names:
+            fn = module.__dict__.get(n)
+            if not callable(fn):
+                err = missing(n)
+            else:
+                try:
+                    err = as_answer(n, fn(*args))
+                except BaseException as exc:
+                    err = describe(exc, "exception")
+                    err["function"] = n
+            if type(err) is dict:
+                body = json.dumps(err).encode("utf-8", "replace")
+                return pack_header(len(body), RESP_ERROR, 0, 0) + body
+            arrays.append(err)
+        if sum(a.size for a in arrays) > max_values:
+            body = json.dumps({"kind": "bad_return", "type": "", "line": None, "traceback": "",
+                               "function": names[-1], "message": "the answers hold more than %d numbers in all"
+                               % max_values}).encode()
+            return pack_header(len(body), RESP_ERROR, 0, 0) + body
+        desc = []
+        for a in arrays:
+            desc.append(a.ndim)
+            desc.extend(a.shape)
+            desc.extend([0] * (MAX_NDIM - a.ndim))
+        head = struct.pack("<%dI" % len(desc), *desc)
+        head += b"\0" * (((8 + len(head) + 7) & ~7) - 8 - len(head))
+        payload = head + b"".join(a.tobytes() for a in arrays)
+        return pack_header(len(payload), RESP_RESULTS, len(arrays), 0) + payload
+
     # ---- CALL loop ------------------------------------------------------
     layouts = {}
     result1 = struct.Struct("<IBBHII")  # header + one dim + pad: the common 1-D answer
@@ -334,14 +400,16 @@ def main():
                 layouts.clear()
             raw = mm[OFF_REQ:OFF_REQ + 8 + body_len]
             layout = layouts[u32(raw, 8)[0]] = _layout(raw, name_len, nargs)
-        name, off, count, build = layout
+        name, names, off, count, build = layout
         # One copy out of the shared memory; every argument is a view of it,
         # a fresh writable float64 array.
         args = build(frombuffer(mm, f64, count, OFF_REQ + off).copy())
+        if names is not None:  # a batch: several functions, the same arguments, one answer
+            send(call_batch(names, args))
+            continue
         fn = module.__dict__.get(name)
         if not callable(fn):
-            send_json(RESP_ERROR, {"kind": "missing", "type": "", "line": None, "traceback": "",
-                                   "message": "the submission defines no function %r" % name})
+            send_json(RESP_ERROR, missing(name))
             continue
         try:
             res = fn(*args)
@@ -361,32 +429,9 @@ def main():
             resp_seq[0] = state[0]
             ring()
             continue
-        try:
-            if type(res) is ndarray:
-                arr = res
-            elif res is None:
-                raise _BadReturn("None (is a return statement missing?)")
-            elif isinstance(res, (int, float, bool, np.integer, np.floating, np.bool_, list, tuple, ndarray)):
-                arr = np.asarray(res)
-            else:
-                raise _BadReturn("a %s" % type(res).__name__)
-            # bool counts as 0/1, for yes/no functions (``return a * x > 0``)
-            if arr.dtype.kind not in "fiub":
-                raise _BadReturn("an array of dtype %s" % arr.dtype)
-            if arr.ndim > MAX_NDIM:
-                raise _BadReturn("an array with %d dimensions (at most %d allowed)" % (arr.ndim, MAX_NDIM))
-            if arr.size > max_values:
-                raise _BadReturn("%d numbers (at most %d allowed)" % (arr.size, max_values))
-            arr = np.asarray(arr, dtype=f64, order="C")  # (ascontiguousarray would make 0-d 1-d)
-        except _BadReturn as exc:
-            send_json(RESP_ERROR, {"kind": "bad_return", "type": "", "line": None, "traceback": "",
-                                   "message": "%s() returned %s, expected float numbers" % (name, exc)})
-            continue
-        except BaseException as exc:
-            send_json(RESP_ERROR, {"kind": "bad_return", "type": type(exc).__name__, "line": None,
-                                   "traceback": "",
-                                   "message": "%s() returned a value that is not an array of numbers: %s"
-                                   % (name, str(exc)[:500])})
+        arr = as_answer(name, res)
+        if type(arr) is dict:
+            send_json(RESP_ERROR, arr)
             continue
         nd = arr.ndim
         head = struct.pack("<%dI" % nd, *arr.shape)
@@ -397,7 +442,9 @@ def main():
 
 def _layout(raw, name_len, nargs):
     """Decode a CALL frame's argument descriptors (new layout id): returns
-    (name, data offset, number of floats, function building the arguments)."""
+    (name, the names of a batch or None, data offset, number of floats, function building the
+    arguments). A batch is a name of several comma-separated functions, called with the same
+    arguments."""
     p = 12  # header + layout id
     name = raw[p:p + name_len].decode()
     ndims = raw[p + name_len:p + name_len + nargs]
@@ -420,7 +467,7 @@ def _layout(raw, name_len, nargs):
         o += size
     # Generated from integers of the trusted side's frame: one call slices all.
     build = eval("lambda d: (%s)" % "".join(e + ", " for e in exprs), {"float": float})
-    return name, off, o, build
+    return name, (name.split(",") if "," in name else None), off, o, build
 
 
 if __name__ == "__main__":

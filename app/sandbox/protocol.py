@@ -46,6 +46,15 @@ worker decodes the descriptors once per id.
 
     header | dims (u32 each) | pad to 8 | float64 data
 
+A CALL whose name is several comma-separated function names is a batch: the
+worker calls each with the same arguments, in order, and answers ``RESULTS``
+(count = number of answers)::
+
+    header | per answer: ndim u32, MAX_NDIM dims u32 (unused ones 0) | pad to 8
+           | float64 data of every answer, one after another
+
+or the ``ERROR`` of the first function that failed, naming it in ``"function"``.
+
 ``READY`` and ``ERROR`` (worker -> trusted) carry a small UTF-8 JSON object;
 the trusted side parses it with :func:`json.loads` (never :mod:`pickle`),
 caps its size and checks every field's type, because the worker is hostile.
@@ -67,7 +76,8 @@ REQ_CALL = 2
 # response kinds
 RESP_READY = 10   # body: JSON {"functions": [names]}
 RESP_RESULT = 11
-RESP_ERROR = 12   # body: JSON {"kind", "type", "message", "traceback", "line"}
+RESP_ERROR = 12   # body: JSON {"kind", "type", "message", "traceback", "line"[, "function"]}
+RESP_RESULTS = 13  # the answers of a batch (several functions, one CALL)
 
 # shared-memory layout
 OFF_REQ_SEQ = 0
@@ -80,6 +90,8 @@ OFF_REQ = 4096
 
 #: Largest number of dimensions of an argument or a result.
 MAX_NDIM = 4
+#: Most functions in one batched CALL.
+MAX_BATCH = 16
 #: Largest JSON body the trusted side accepts from the worker.
 MAX_JSON_BYTES = 256 * 1024
 

@@ -58,9 +58,9 @@ from app.sandbox.errors import (BadReturnValue, MissingFunction, SandboxError, S
                                 SubmissionError, SubmissionTimeout)
 from app.sandbox.limits import Limits
 from app.settings import SandboxSettings
-from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_JSON_BYTES, MAX_NDIM, OFF_BOOT, OFF_CPU, OFF_REQ,
+from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_BATCH, MAX_JSON_BYTES, MAX_NDIM, OFF_BOOT, OFF_CPU, OFF_REQ,
                                   OFF_REQ_SEQ, OFF_RESP_SEQ, OFF_WCPU, REQ_CALL, REQ_HELLO, RESP_ERROR,
-                                  RESP_READY, RESP_RESULT, align8, area_sizes)
+                                  RESP_READY, RESP_RESULT, RESP_RESULTS, align8, area_sizes)
 
 __all__ = ["SandboxRunner", "SandboxSessionRunner", "Availability", "availability", "probe", "confinement_report",
            "detect_level"]
@@ -169,6 +169,7 @@ class SandboxRunner:
         self._pin_sleep = 0  # calls left in which the caller also sleeps on that CPU
         self._lock = threading.RLock()
         self._sp: Spawned | None = None
+        self._loaded = False  # the source has been sent (start() ran)
         self._dead: SubmissionError | None = None
         self._out = bytearray()
         self._dropped = 0
@@ -204,7 +205,7 @@ class SandboxRunner:
         return self._used
 
     def start(self) -> None:
-        """Start the worker and execute the submission's top level.
+        """Start the worker (unless :meth:`boot` did) and execute the submission's top level.
 
         Raises
         ------
@@ -212,6 +213,25 @@ class SandboxRunner:
             Syntax error or exception at import (with ``line``), timeout, crash.
         SandboxError
             The sandbox itself could not start.
+        """
+        with self._lock:
+            if self._loaded or self._dead is not None:
+                return
+            self.boot()
+            self._loaded = True
+            self._hello()
+
+    def boot(self) -> None:
+        """Start the worker and wait until it is confined and waits for its source.
+
+        No student code runs yet: a booted runner is a spare that :meth:`attach`
+        gives its one submission (``app.sandbox.spares``).
+
+        Raises
+        ------
+        SandboxError
+            The sandbox could not start, or the worker did not announce itself
+            within ``limits.startup_timeout_s``.
         """
         with self._lock:
             if self._sp is not None or self._dead is not None:
@@ -227,19 +247,49 @@ class SandboxRunner:
                 raise
             ch.after_spawn(self._sp.proc.pid)
             self._ch = ch
-            self._hello()
+            t0 = time.monotonic()
+            try:
+                # Nothing of the student's runs before the worker announces itself.
+                self._wait(lambda: ch.boot[0] == BOOT_MAGIC, t0 + self.limits.startup_timeout_s, None)
+            except SubmissionError as e:
+                out = self._out.decode("utf-8", "replace")[-2000:]
+                self._teardown()
+                self._dead = SubmissionCrashed("the sandbox worker did not start")
+                raise SandboxError(f"the sandbox worker did not start: {e.reason}; output: {out!r}") from None
+
+    @property
+    def booted(self) -> bool:
+        """Whether the worker has announced itself and has not been given a source yet (a usable spare)."""
+        with self._lock:
+            ch = self._ch
+            if self._loaded or self._dead is not None or ch is None or ch.boot[0] != BOOT_MAGIC:
+                return False
+            if ch.pidfd >= 0:
+                p = select.poll()
+                p.register(ch.pidfd, select.POLLIN)
+                return not p.poll(0)  # readable: the worker has exited
+            return self._sp is not None and self._sp.proc.poll() is None
+
+    def attach(self, source: str, limits: Limits | None = None) -> None:
+        """Give a booted spare its submission (and, optionally, limits that differ from those it was
+        started with only in ``startup_timeout_s``); :meth:`start` then executes it."""
+        if not isinstance(source, str):
+            raise TypeError(f"source must be a str, got {type(source).__name__}")
+        with self._lock:
+            if self._loaded:
+                raise RuntimeError("this runner already holds a submission")
+            if limits is not None:
+                if limits.model_copy(update={"startup_timeout_s": self.limits.startup_timeout_s}) != self.limits:
+                    raise ValueError("a spare's limits may differ only in startup_timeout_s")
+                self.limits = limits
+            if len(source.encode("utf-8", "replace")) > self.limits.max_source_bytes:
+                raise SubmissionError(f"the submission is larger than {self.limits.max_source_bytes} bytes")
+            self.source = source
 
     def _hello(self) -> None:
         ch = self._ch
         assert ch is not None
         lim = self.limits
-        t0 = time.monotonic()
-        try:
-            # Nothing of the student's runs before the worker announces itself.
-            self._wait(lambda: ch.boot[0] == BOOT_MAGIC, t0 + lim.startup_timeout_s, None)
-        except SubmissionError as e:
-            raise SandboxError(f"the sandbox worker did not start: {e.reason}; "
-                               f"output: {self._out.decode('utf-8', 'replace')[-2000:]!r}") from None
         t1 = time.monotonic()
         body = self.source.encode("utf-8", "replace")
         try:
@@ -260,6 +310,7 @@ class SandboxRunner:
         self.close()
         with self._lock:
             self._dead = None
+            self._loaded = False
             self._used = 0.0
             self._seq = 0
             self._out.clear()
@@ -332,6 +383,17 @@ class SandboxRunner:
         MissingFunction, BadReturnValue, SubmissionTimeout, SubmissionCrashed
             See :mod:`app.sandbox.errors`.
         """
+        if type(name) is not str or "," in name:  # (a comma-separated name is a batch: call_many)
+            raise ValueError(f"function name must be a Python identifier, got {name!r}")
+        kind, count, buf = self._call(name, args, timeout)
+        if kind == RESP_RESULT:
+            return self._result(name, count, buf, expect_shape)
+        if kind == RESP_ERROR:
+            raise self._error(buf, name)
+        raise self._violation(name, "unexpected frame")
+
+    def _call(self, name: str, args: tuple, timeout: float | None) -> tuple[int, int, bytes]:
+        """One CALL round trip under the call and total time limits: (kind, count, answer)."""
         with self._lock:
             if self._sp is None and self._dead is None:
                 self.start()
@@ -347,14 +409,9 @@ class SandboxRunner:
             limit = lim.call_timeout_s if timeout is None else float(timeout)
             t0 = time.monotonic()
             try:
-                kind, count, buf = self._exchange(frame, t0 + min(limit, budget), name, budget < limit)
+                return self._exchange(frame, t0 + min(limit, budget), name, budget < limit)
             finally:
                 self._used += time.monotonic() - t0
-            if kind == RESP_RESULT:
-                return self._result(name, count, buf, expect_shape)
-            if kind == RESP_ERROR:
-                raise self._error(buf, name)
-            raise self._violation(name, "unexpected frame")
 
     @property
     def defined(self) -> list[str]:
@@ -364,11 +421,27 @@ class SandboxRunner:
     def call_many(self, names: Sequence[str], *args: Any,
                   expect_shapes: Sequence[Sequence[int] | None] | None = None,
                   timeout: float | None = None) -> list[np.ndarray]:
-        """Call several functions with the same arguments (one round trip each)."""
+        """Call several functions with the same arguments, in order, in one round trip.
+
+        The worker answers all of them or the error of the first that failed
+        (the exception names that function); ``timeout`` covers the whole batch.
+        Otherwise as :meth:`call`.
+        """
+        names = list(names)
         shapes = list(expect_shapes) if expect_shapes is not None else [None] * len(names)
         if len(shapes) != len(names):
             raise ValueError("expect_shapes must have one entry per name")
-        return [self.call(n, *args, expect_shape=s, timeout=timeout) for n, s in zip(names, shapes)]
+        if len(names) == 1:
+            return [self.call(names[0], *args, expect_shape=shapes[0], timeout=timeout)]
+        if not names or len(names) > MAX_BATCH or not all(isinstance(n, str) and n.isidentifier() for n in names):
+            raise ValueError(f"call_many takes 1 to {MAX_BATCH} function names (Python identifiers), got {names!r}")
+        joined = ",".join(names)
+        kind, count, buf = self._call(joined, args, timeout)
+        if kind == RESP_RESULTS:
+            return self._results(names, count, buf, shapes)
+        if kind == RESP_ERROR:
+            raise self._error(buf, names)
+        raise self._violation(joined, "unexpected frame")
 
     @property
     def uid(self) -> int | None:
@@ -417,7 +490,8 @@ class SandboxRunner:
         return b"".join(parts)
 
     def _prefix(self, name: str, shapes: list[tuple[int, ...]]) -> bytes:
-        if not (isinstance(name, str) and name.isidentifier() and len(name) <= 100):
+        # several comma-separated names: a batch (call_many)
+        if not (isinstance(name, str) and all(n.isidentifier() and len(n) <= 100 for n in name.split(","))):
             raise ValueError(f"function name must be a Python identifier, got {name!r}")
         if len(shapes) > 255:
             raise ValueError("at most 255 call arguments")
@@ -474,6 +548,8 @@ class SandboxRunner:
         body_len, kind, _, _ = HEADER.unpack_from(ch.mm, ch.off_resp)
         if kind == RESP_RESULT:
             cap = 8 + 4 * MAX_NDIM + 8 * self.limits.max_result_values
+        elif kind == RESP_RESULTS:
+            cap = 8 + 4 * (1 + MAX_NDIM) * MAX_BATCH + 8 + 8 * self.limits.max_result_values
         elif kind in (RESP_ERROR, RESP_READY):
             cap = MAX_JSON_BYTES
         else:
@@ -557,6 +633,39 @@ class SandboxRunner:
             raise self._violation(name, f"{nd} dimensions")
         if size > self.limits.max_result_values or len(buf) != off + 8 * size:
             raise self._violation(name, "a result whose size does not match its shape")
+        return self._value(name, dims, size, buf, off, expect_shape)
+
+    def _results(self, names: list[str], count: int, buf: bytes,
+                 shapes: list[Sequence[int] | None]) -> list[np.ndarray]:
+        """The answers of a batch (RESULTS frame), each checked as :meth:`_result` checks one."""
+        joined = ",".join(names)
+        k = len(names)
+        per = 1 + MAX_NDIM
+        off = align8(8 + 4 * per * k)
+        if count != k or len(buf) < off:
+            raise self._violation(joined, "a batch answer with the wrong number of results")
+        desc = struct.unpack_from(f"<{per * k}I", buf, 8)
+        out = []
+        total = 0
+        for i, name in enumerate(names):
+            nd = desc[per * i]
+            if not 0 <= nd <= MAX_NDIM:
+                raise self._violation(name, f"{nd} dimensions")
+            dims = tuple(desc[per * i + 1:per * i + 1 + nd])
+            size = math.prod(dims)
+            total += size
+            if total > self.limits.max_result_values or len(buf) < off + 8 * size:
+                raise self._violation(name, "a result whose size does not match its shape")
+            out.append(self._value(name, dims, size, buf, off, shapes[i]))
+            off += 8 * size
+        if off != len(buf):
+            raise self._violation(joined, "a batch answer longer than its results")
+        return out
+
+    def _value(self, name: str, dims: tuple[int, ...], size: int, buf: bytes, off: int,
+               expect_shape: Sequence[int] | None) -> np.ndarray:
+        """A validated copy of one answer (its shape ``dims``, its data at ``buf[off:]``)."""
+        nd = len(dims)
         want = None
         if expect_shape is not None:
             want = expect_shape if type(expect_shape) is tuple else tuple(int(d) for d in expect_shape)
@@ -591,7 +700,11 @@ class SandboxRunner:
             raise self._violation(name, "a malformed message")
         return obj
 
-    def _error(self, buf: bytes, name: str | None) -> SubmissionError:
+    def _error(self, buf: bytes, name: str | list[str] | None) -> SubmissionError:
+        if isinstance(name, list):  # a batch: the worker names the function that failed (untrusted)
+            obj = self._json(buf, ",".join(name))
+            fn = obj.get("function")
+            name = fn if isinstance(fn, str) and fn in name else name[0]
         obj = self._json(buf, name)
         kind = _text(obj.get("kind"), 20)
         etype = _text(obj.get("type"), 100)
@@ -786,23 +899,41 @@ class SandboxSessionRunner:
         start-up time limit.
     level
         Confinement level (``None``: the strongest available).
+    spares
+        Workers kept booted ahead of demand by this process's shared
+        :class:`app.sandbox.spares.SparePool` for these limits (0: none,
+        every session starts its own worker).
     """
 
-    def __init__(self, limits: Limits | None = None, level: str | None = None):
+    def __init__(self, limits: Limits | None = None, level: str | None = None, spares: int = 0):
         self.limits = limits if limits is not None else Limits()
         self.level = level
+        self.spares = int(spares)
 
     def start(self, source: str, timeout: float | None = None) -> SandboxRunner:
         limits = self.limits
         if timeout is not None:
             limits = limits.model_copy(update={"startup_timeout_s": min(float(timeout), 600.0)})
-        r = SandboxRunner(source, limits, level=self.level)
+        r = None
+        if self.spares > 0:
+            from app.sandbox.spares import shared_pool  # (spares imports this module)
+
+            r = shared_pool(self.limits, self.level, self.spares).take(source, limits)
+        if r is None:
+            r = SandboxRunner(source, limits, level=self.level)
         try:
             r.start()
         except BaseException:
             r.close()
             raise
         return r
+
+    def warm(self) -> None:
+        """Start this runner's spares now rather than at its first submission."""
+        if self.spares > 0:
+            from app.sandbox.spares import shared_pool
+
+            shared_pool(self.limits, self.level, self.spares).warm()
 
 
 # ---------------------------------------------------------------------------
