@@ -52,6 +52,10 @@ class SandboxSettings(BaseSettings):
                                               "server runs as root")
     sandbox_uid_count: int = Field(1000, ge=1, le=1_000_000,
                                    description="how many such uids (at most this many workers at once)")
+    sandbox_spares: int = Field(2, ge=0, le=64,
+                                description="sandbox workers each grading process keeps started ahead of demand "
+                                            "(confined, no student code yet; each serves one submission), so a "
+                                            "check does not wait for a worker to start; 0 turns this off")
     grader_runner: Literal["sandbox", "unconfined"] = Field(
         "sandbox",
         description="`sandbox` (confined, the default) or `unconfined`: student code runs as a plain child "
@@ -154,6 +158,11 @@ class Settings(SandboxSettings):
                     "acknowledge (the worker died) is delivered again after this long; keep it above the longest "
                     "item's hard time limit (the longest exercise limit, 240 s, + 30 s margin + 15 s), so a "
                     "message is not delivered twice while its item is still being graded")
+    celery_hard_limit_margin_s: float = Field(
+        15.0, gt=0, le=3600,
+        description="time a Celery item gets after its soft time limit (an exception in the task, which records "
+                    "the item as failed) before its hard limit, when the worker kills the pool process [s]; an "
+                    "item killed so is tried again when its lease expires, at most LAB_LEASE_MAX_ATTEMPTS times")
     lease_s: float = Field(
         60.0, gt=0, le=3600,
         description="lease of a job item being graded [s], renewed every third of it while the item runs; an "

@@ -1,4 +1,5 @@
-"""Fault test of the Celery backend: a worker killed with SIGKILL in the middle of a batch loses nothing.
+"""Fault tests of the Celery backend: a worker killed with SIGKILL in the middle of a batch loses nothing, and
+an item that outlives its hard time limit is killed, tried again and then failed, without stopping the batch.
 
 A real Celery worker on the Redis broker and the PostgreSQL store (as tests/test_celery_backend.py, whose
 fixtures and skip rules this reuses) grades 12 submissions with 5 s leases; once a few are done it is
@@ -34,9 +35,10 @@ N = 12
 class Worker:
     """One Celery worker process (one pool process) on a private queue, in its own process group."""
 
-    def __init__(self, name: str, broker: str, queue: str, db: tuple[str, str | None], log):
+    def __init__(self, name: str, broker: str, queue: str, db: tuple[str, str | None], log, **extra: str):
         env = dict(os.environ, LAB_CELERY_BROKER_URL=broker, LAB_CELERY_QUEUE=queue, LAB_DATABASE_URL=db[0],
-                   LAB_LEASE_S=str(LEASE_S))
+                   LAB_LEASE_S=str(LEASE_S), PYTHONPATH=os.pathsep.join([str(ROOT / "tests"), str(ROOT)]))
+        env.update(extra)
         env.pop("LAB_DATABASE_SCHEMA", None)
         if db[1]:
             env["LAB_DATABASE_SCHEMA"] = db[1]
@@ -146,3 +148,42 @@ def test_a_worker_killed_mid_batch_loses_nothing(database, tmp_path):  # noqa: F
             expected[e.source] = comparable(grade(EX, e.source).to_dict())
         assert comparable(report) == expected[e.source], e.student_id
     assert "lease expired: re-sent 1 item(s)" in (tmp_path / "b.log").read_text()
+
+
+def test_an_item_past_its_hard_time_limit_is_killed_retried_and_failed(database, tmp_path, monkeypatch):  # noqa: F811
+    """An item that ignores the soft limit (the exception) is killed at the hard limit; its lease expires, it is
+    sent again, killed again, and after LAB_LEASE_MAX_ATTEMPTS losses it is failed with the reason. The other
+    items of the batch are done by the same worker, and the job ends."""
+    from app.jobs.celery_executor import CeleryJobExecutor, make_celery_app
+    from app.jobs.executor import JobSpec
+
+    broker = _redis_or_skip()
+    queue = f"lab-test-hard-{uuid.uuid4().hex[:10]}"
+    limits = {"LAB_CELERY_HARD_LIMIT_MARGIN_S": "1", "LAB_LEASE_MAX_ATTEMPTS": "2", "LAB_LEASE_S": str(LEASE_S)}
+    for k, v in limits.items():
+        monkeypatch.setenv(k, v)
+    app = make_celery_app(broker, queue)
+    store = Store(*database)
+    store.create_all()
+    worker = Worker(f"lab-hard-{queue}@localhost", broker, queue, database, tmp_path / "w.log", **limits)
+    try:
+        worker.wait_ready(app)
+        executor = CeleryJobExecutor(store, app=app, queue=queue, time_limit_s=1.0)
+        executor.start()  # its sweeper re-sends what the hard limit killed
+        try:
+            items = [({"n": i}, {"seconds": s}) for i, s in enumerate([0.0, 600.0, 0.0])]
+            job_id = executor.submit(JobSpec("test", "stubborn_tasks:ignore_the_soft_limit", items))
+            final = wait(executor, job_id, timeout=120, poll=0.2)
+        finally:
+            executor.shutdown()
+        rows = store.items(job_id)
+        log = (tmp_path / "w.log").read_text()
+    finally:
+        worker.stop()
+        _forget_queue(broker, queue)
+        store.close()
+    assert final.status == "done" and final.done == 3 and final.failed == 1, final
+    assert [r.status for r in rows] == ["done", "failed", "done"], [(r.status, r.message) for r in rows]
+    stuck = rows[1]
+    assert stuck.attempts == 2 and "lost 2 times" in stuck.message, (stuck.attempts, stuck.message)
+    assert "Hard time limit (2.0s) exceeded" in log or "TimeLimitExceeded" in log, log[-3000:]

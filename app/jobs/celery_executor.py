@@ -73,8 +73,6 @@ DEFAULT_BROKER_URL = "redis://127.0.0.1:6379/0"
 DEFAULT_QUEUE = "lab-jobs"
 #: Celery's name of the task that runs one job item.
 RUN_ITEM = "lab.run_item"
-#: Seconds between the soft time limit (an exception in the task) and the hard one (the process is killed).
-HARD_LIMIT_MARGIN_S = 15.0
 #: The backend name jobs sent to Celery are recorded with (``jobs.backend``).
 BACKEND = "celery"
 
@@ -212,6 +210,22 @@ def run_item(job_id: str, idx: int) -> str:
     return execute_item(_worker_store(), job_id, idx)
 
 
+def hard_limit_margin_s() -> float:
+    """Seconds between an item's soft time limit (an exception in the task) and its hard one (the pool process
+    is killed): LAB_CELERY_HARD_LIMIT_MARGIN_S."""
+    from app.settings import Settings
+
+    return Settings().celery_hard_limit_margin_s
+
+
+def _limit_options(queue: str, limit: Optional[float]) -> dict[str, Any]:
+    """``send_task`` options for an item with wall-clock limit ``limit`` (soft; the hard one comes later)."""
+    opts: dict[str, Any] = {"queue": queue}
+    if limit is not None:
+        opts.update(soft_time_limit=limit, time_limit=limit + hard_limit_margin_s())
+    return opts
+
+
 def _send_items(app: Celery, queue: str, store: Store, keys: list[tuple[str, int]],
                 default_limit: Optional[float] = None) -> list[str]:
     """Send one message per (job id, index), with the job's time limits; the task ids."""
@@ -223,10 +237,7 @@ def _send_items(app: Celery, queue: str, store: Store, keys: list[tuple[str, int
                 job = store.get_job(job_id)
                 limits[job_id] = job.time_limit_s if job is not None and job.time_limit_s is not None \
                     else default_limit
-            opts: dict[str, Any] = {"queue": queue}
-            limit = limits[job_id]
-            if limit is not None:
-                opts.update(soft_time_limit=limit, time_limit=limit + HARD_LIMIT_MARGIN_S)
+            opts = _limit_options(queue, limits[job_id])
             ids.append(app.send_task(RUN_ITEM, args=[job_id, idx], producer=producer, **opts).id)
     return ids
 
@@ -317,7 +328,7 @@ class CeleryJobExecutor:
     queue
         Queue the items go to (default: the application's default queue).
     time_limit_s
-        Default wall-clock limit per item (soft limit; the hard one is 15 s later).
+        Default wall-clock limit per item (soft limit; the hard one is LAB_CELERY_HARD_LIMIT_MARGIN_S later).
     """
 
     def __init__(self, store: Store, app: Celery | None = None, queue: str | None = None,
@@ -336,13 +347,11 @@ class CeleryJobExecutor:
 
     def _send(self, job_id: str, indices: list[int], limit: Optional[float]) -> None:
         vt = (self.app.conf.broker_transport_options or {}).get("visibility_timeout")
-        if limit is not None and vt is not None and limit + HARD_LIMIT_MARGIN_S >= vt:
+        opts = _limit_options(self.queue, limit)
+        if "time_limit" in opts and vt is not None and opts["time_limit"] >= vt:
             log.warning("job %s: the items' hard time limit (%.0f s) is not below the broker's visibility "
                         "timeout (%.0f s, LAB_CELERY_VISIBILITY_TIMEOUT_S): their messages may be delivered "
-                        "twice (graded twice, stored once)", job_id, limit + HARD_LIMIT_MARGIN_S, vt)
-        opts: dict[str, Any] = {"queue": self.queue}
-        if limit is not None:
-            opts.update(soft_time_limit=limit, time_limit=limit + HARD_LIMIT_MARGIN_S)
+                        "twice (graded twice, stored once)", job_id, opts["time_limit"], vt)
         ids = []
         with self.app.producer_or_acquire() as producer:
             for idx in indices:
