@@ -240,20 +240,48 @@ def test_a_session_runner_with_spares_loads_and_fails_as_one_without():
             assert outcomes[0] == expect
 
 
-def test_grading_with_spares_and_batches_gives_the_reports_it_gave_without():
-    """The same scores and messages, check by check, for a right and a wrong answer of 10.10."""
+class _OneCallAtATime:
+    """A runner whose sessions make one round trip per function, as before batches existed."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def start(self, source, timeout=None):
+        session = self.inner.start(source, timeout)
+
+        def call_many(names, *args, expect_shapes=None, timeout=None):
+            shapes = expect_shapes or [None] * len(names)
+            return [session.call(n, *args, expect_shape=s, timeout=timeout) for n, s in zip(names, shapes)]
+
+        session.call_many = call_many
+        return session
+
+
+@pytest.mark.parametrize("exercise, old, new", [
+    ("exercise_10_10", "5.0 * x * xd", "4.0 * x * xd"),
+    ("exercise_10_17", "missing_sine.py", None),
+])
+def test_grading_with_spares_and_batches_gives_the_reports_it_gave_without(exercise, old, new):
+    """The same scores and messages, check by check, for a right and a wrong answer, with spares and batched
+    calls and with neither."""
     from pathlib import Path
 
     from app.grading import grade
     from app.grading.runner import SandboxAdapter
 
-    right = (Path(__file__).resolve().parents[1] / "solutions" / "exercise_10_10.py").read_text()
-    wrong = right.replace("5.0 * x * xd", "4.0 * x * xd")
+    root = Path(__file__).resolve().parents[1]
+    right = (root / "solutions" / f"{exercise}.py").read_text()
+    if new is not None:
+        wrong = right.replace(old, new)
+    else:  # a wrong answer of the corpus
+        wrong = (root / "tests" / "submissions" / exercise / old).read_text()
     assert wrong != right
-    fast, plain = SandboxAdapter(spares=2), SandboxAdapter(spares=0)
+    fast, plain = SandboxAdapter(spares=2), _OneCallAtATime(SandboxAdapter(spares=0))
     fast.warm()
+    scores = []
     for source in (right, wrong):
-        a, b = grade("exercise_10_10", source, fast), grade("exercise_10_10", source, plain)
+        a, b = grade(exercise, source, fast), grade(exercise, source, plain)
         assert [(c.name, c.points, c.passed, c.message) for c in a.checks] == \
             [(c.name, c.points, c.passed, c.message) for c in b.checks]
-    assert a.score < a.max_score
+        scores.append(a.score)
+    assert scores[0] == a.max_score > scores[1]
