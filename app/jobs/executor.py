@@ -9,12 +9,15 @@ result live in the database (:class:`app.store.Store`), not in memory, so
 * a job that was running when the server stopped is resumed on start-up
   (:meth:`JobExecutor.resume`): its finished items are kept, the others re-queued;
 * a worker that crashes, or a run over its time limit, fails only that item
-  (status ``failed`` with the reason) and the job goes on;
+  (status ``failed`` with the reason) and the job goes on -- except that the
+  item of a grading job whose worker died is first run again, as an item
+  whose lease expired is (at most LAB_LEASE_MAX_ATTEMPTS claims in all);
 * every item being run holds a lease (:mod:`app.jobs.leases`) that the
   runner renews every third of LAB_LEASE_S; an item whose lease expired (its
   runner died, or could not reach the database) goes back to pending at the
   runner's next sweep, and a result that could not be written is written
-  again until it is (the item is never left ``running`` for good).
+  again until it is, with an exponential backoff (the item is never left
+  ``running`` for good, and its result is never dropped).
 
 A task returns a mapping with ``status`` (the item's outcome, e.g. a run's
 ``ok``/``diverged``), and optionally ``message``, ``t_stop`` and ``metrics``
@@ -140,8 +143,15 @@ class LocalJobExecutor:
 
     #: The backend name of the jobs this executor runs (``jobs.backend``; None counts as local too).
     BACKEND = "local"
-    #: Seconds between two attempts to record a result the database refused.
-    RECORD_RETRY_S = 1.0
+    #: First wait before writing again a result the database refused [s]; each refusal of that write doubles
+    #: it, up to RECORD_RETRY_MAX_S, so that a database that is down for long is not hammered.
+    RECORD_RETRY_S = 0.5
+    RECORD_RETRY_MAX_S = 30.0
+    #: Job kinds whose item is run again when its worker process dies, as when its lease expires (failed after
+    #: ``max_attempts`` claims). A grading worker only drives the sandbox, so its death is the machine's fault
+    #: (the OOM killer, an operator), not the submission's; a sweep run computes in the worker itself, so a
+    #: crash is that run's own outcome and fails it at once.
+    RETRY_LOST_WORKER_KINDS: tuple[str, ...] = ("grading",)
 
     def __init__(self, store: Store, pool: LocalProcessPool, time_limit_s: float | None = None,
                  lease_s: float | None = None, max_attempts: int | None = None):
@@ -155,7 +165,8 @@ class LocalJobExecutor:
         self.lease_s, self.max_attempts = lease_s, max_attempts
         self.owner = owner_id("local")
         self._next_lease_work = 0.0
-        self._retries: list[tuple[float, str, int, Future]] = []  # results to record again (database errors)
+        # Results to record again (database errors): (due, current backoff, job id, index, future).
+        self._retries: list[tuple[float, float, str, int, Future]] = []
         self._lock = threading.Lock()
         self._active: dict[str, dict[int, Future]] = {}  # job id -> in-flight item futures, in submission order
         self._limits: dict[str, Optional[float]] = {}
@@ -321,8 +332,13 @@ class LocalJobExecutor:
             if futures is not None and futures.get(idx) is fut:
                 del futures[idx]
 
-    def _record(self, job_id: str, idx: int, fut: Future) -> None:
-        """Write an item's outcome; the item stays in flight (its lease renewed) until the write succeeds."""
+    def _record(self, job_id: str, idx: int, fut: Future, delay: float = 0.0) -> None:
+        """Write an item's outcome; the item stays in flight (its lease renewed) until the write succeeds.
+
+        A write the database refuses is tried again after :attr:`RECORD_RETRY_S`, then after twice the
+        previous wait each time, up to :attr:`RECORD_RETRY_MAX_S` (``delay`` is the wait that led to this
+        attempt); every refusal is logged once, with its reason. The result is kept until it is written.
+        """
         with self._lock:
             futures = self._active.get(job_id)
             if futures is None or futures.get(idx) is not fut:
@@ -330,19 +346,44 @@ class LocalJobExecutor:
         if fut.cancelled() or isinstance(fut.exception(), PoolClosed):
             self._forget(job_id, idx, fut)
             return
-        status, message, t_stop, metrics = self._outcome(fut)
-        if status in ("pending", "running"):
-            status, message = FAILED, f"the task returned the non-final status {status!r}"
         try:
-            rec = self.store.finish_item(job_id, idx, status, message, t_stop, metrics)
-        except Exception:  # noqa: BLE001 -- the database refused: keep the result and write it again soon
-            log.warning("job runner: recording item %s of job %s failed; trying again in %.0f s", idx, job_id,
-                        self.RECORD_RETRY_S, exc_info=True)
-            self._retries.append((time.monotonic() + self.RECORD_RETRY_S, job_id, idx, fut))
+            rec = self._write(job_id, idx, fut)
+        except Exception as exc:  # noqa: BLE001 -- the database refused: keep the result and write it again later
+            delay = min(self.RECORD_RETRY_MAX_S, max(self.RECORD_RETRY_S, 2.0 * delay))
+            log.warning("job runner: recording item %s of job %s failed (%s); trying again in %g s", idx, job_id,
+                        _reason(exc), delay)
+            self._retries.append((time.monotonic() + delay, delay, job_id, idx, fut))
             return
         self._forget(job_id, idx, fut)
         if rec is not None and rec.done >= rec.total:
             self._maybe_finish(job_id)
+
+    def _write(self, job_id: str, idx: int, fut: Future) -> Optional[JobRecord]:
+        """Store the outcome of a finished future: the job's record, None if nothing was counted (the item
+        went back to pending after losing its worker, or already had a result)."""
+        status, message, t_stop, metrics = self._outcome(fut)
+        if isinstance(fut.exception(), WorkerCrashed):
+            failure = self._lost_worker(job_id, idx, message)
+            if failure is None:
+                return None
+            message = failure
+        if status in ("pending", "running"):
+            status, message = FAILED, f"the task returned the non-final status {status!r}"
+        return self.store.finish_item(job_id, idx, status, message, t_stop, metrics)
+
+    def _lost_worker(self, job_id: str, idx: int, why: str) -> Optional[str]:
+        """An item whose worker process died: None when it is to run again (a kind of
+        :attr:`RETRY_LOST_WORKER_KINDS` with claims left: back to pending), else the message to fail it with."""
+        job, item = self.store.get_job(job_id), self.store.item(job_id, idx)
+        if job is None or item is None or job.kind not in self.RETRY_LOST_WORKER_KINDS:
+            return why
+        if item.attempts >= self.max_attempts:
+            return f"{why}; its worker was lost {item.attempts} times, not tried again"
+        if self.store.release_item(job_id, idx, self.owner):
+            log.warning("job runner: item %s of job %s lost its worker (%s); queued again for attempt %d of %d",
+                        idx, job_id, why, item.attempts + 1, self.max_attempts)
+        # else it is no longer ours (its lease expired and it was swept): whoever holds it now runs it
+        return None
 
     def _lease_work(self) -> None:
         """Every third of the lease: renew the leases of the items in flight, and sweep expired ones."""
@@ -382,8 +423,11 @@ class LocalJobExecutor:
         if not due:
             return
         self._retries = [r for r in self._retries if r[0] > now]
-        for _, job_id, idx, fut in due:
-            self._record(job_id, idx, fut)
+        for _, delay, job_id, idx, fut in due:
+            try:
+                self._record(job_id, idx, fut, delay)  # a refusal puts it back with twice the wait
+            except Exception:  # e.g. closing the job failed after the write: the other writes must still run
+                log.exception("job runner: recording item %s of job %s failed", idx, job_id)
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -417,3 +461,10 @@ class LocalJobExecutor:
                     self._record(job_id, idx, fut)
                 except Exception:
                     log.exception("job runner: recording item %s of job %s failed", idx, job_id)
+
+
+def _reason(exc: BaseException) -> str:
+    """The first line of a database error (SQLAlchemy's own text goes on with the statement and its values)."""
+    orig = getattr(exc, "orig", None) or exc
+    text = str(orig).strip().splitlines()
+    return f"{type(orig).__name__}: {text[0][:300]}" if text else type(orig).__name__

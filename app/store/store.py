@@ -421,6 +421,32 @@ class Store:
                                .values(lease_expires=time.time() + lease_s)).rowcount
         return n
 
+    def release_item(self, job_id: str, idx: int, owner: str) -> bool:
+        """Hand back an item ``owner`` holds, to be claimed again, e.g. after its worker process died.
+
+        The item goes from running to pending with its lease cleared; its attempts are kept, so the next
+        claim counts one more (so LAB_LEASE_MAX_ATTEMPTS still bounds an item that keeps losing its worker).
+
+        Parameters
+        ----------
+        job_id, idx
+            The item.
+        owner
+            Its lease owner; another owner's item is never touched.
+
+        Returns
+        -------
+        bool
+            True if handed back; False if ``owner`` no longer holds it (finished, cancelled, or swept after
+            its lease expired and perhaps claimed by someone else).
+        """
+        with self._session.begin() as s:
+            res = s.execute(update(JobItemRow)
+                            .where(JobItemRow.job_id == job_id, JobItemRow.idx == idx, JobItemRow.status == RUNNING,
+                                   JobItemRow.lease_owner == owner)
+                            .values(status=PENDING, started_at=None, lease_owner=None, lease_expires=None))
+            return res.rowcount == 1
+
     def sweep_expired(self, backend: str | None = None, max_attempts: int = 3,
                       now: float | None = None) -> tuple[list[tuple[str, int]], list[tuple[str, int]]]:
         """Put the running items whose lease expired back to pending; (re-queued, failed) as (job id, index).
@@ -553,6 +579,34 @@ class Store:
                 row.status, row.finished_at, row.error = "queued", None, None
             row.updated_at = now
             return idxs
+
+    def stalled_items(self, job_id: str, stall_s: float | None = None, now: float | None = None) -> list[ItemRecord]:
+        """A job's running items that look stuck, in index order, for the instructor's job view.
+
+        Parameters
+        ----------
+        job_id
+            The job.
+        stall_s
+            Also list the items claimed more than this many seconds ago (LAB_STALL_S: a worker that is alive,
+            renewing its lease, but makes no progress); None: only expired leases.
+        now
+            POSIX time to judge by (default: now).
+
+        Returns
+        -------
+        list of ItemRecord
+            The running items whose lease has expired (their worker is gone; a sweep re-queues them soon)
+            or, with ``stall_s``, that were claimed too long ago; ``lease_owner`` says who holds each.
+        """
+        now = time.time() if now is None else now
+        stuck = and_(JobItemRow.lease_expires.is_not(None), JobItemRow.lease_expires < now)
+        if stall_s is not None:
+            stuck = or_(stuck, and_(JobItemRow.started_at.is_not(None), JobItemRow.started_at < now - stall_s))
+        with self._session() as s:
+            q = (select(JobItemRow).where(JobItemRow.job_id == job_id, JobItemRow.status == RUNNING, stuck)
+                 .order_by(JobItemRow.idx))
+            return [_item(r) for r in s.scalars(q)]
 
     def job_summary(self, job_id: str, now: float | None = None) -> dict[str, int]:
         """Items per status of a job plus ``stalled``: running items whose lease has expired (their worker is
