@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from app.store import Store
+
 from test_api_support import fresh_schema, postgres_url_or_skip
 
 
@@ -20,3 +22,12 @@ def backend(request, tmp_path):
     url = postgres_url_or_skip()
     with fresh_schema(url) as schema:
         yield url, schema
+
+
+@pytest.fixture
+def store(backend):
+    """A created, empty :class:`app.store.Store` on each backend; closed afterwards."""
+    s = Store(*backend)
+    s.create_all()
+    yield s
+    s.close()

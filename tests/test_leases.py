@@ -16,14 +16,6 @@ from app.store import Store
 from test_api_support import wait_until
 
 
-@pytest.fixture
-def store(backend):
-    s = Store(*backend)
-    s.create_all()
-    yield s
-    s.close()
-
-
 def _items(n):
     return [({"i": i}, {"status": "ok", "message": f"item {i}"}) for i in range(n)]
 

@@ -17,14 +17,6 @@ from app.store import Store
 from test_api_support import client_for, exercise, settings_for, wait_job, wait_until
 
 
-@pytest.fixture
-def store(backend):
-    s = Store(*backend)
-    s.create_all()
-    yield s
-    s.close()
-
-
 def _items(n: int):
     return [({"controller.params.kp": float(i)}, {"scenario": {"duration": 0.1, "i": i}}) for i in range(n)]
 
