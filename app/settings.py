@@ -174,7 +174,8 @@ class Settings(SandboxSettings):
     stall_s: float = Field(
         900.0, gt=0,
         description="`grade-batch` gives up (exit status 3, naming the unfinished items) after this long without "
-                    "progress [s] (`--stall-timeout` overrides it); the job itself is left as it is")
+                    "progress [s] (`--stall-timeout` overrides it); the job itself is left as it is; the "
+                    "instructor page also lists a batch's items running longer than this as stalled")
 
     def resolved_data_dir(self) -> Path:
         """The folder for generated secrets: LAB_DATA_DIR, else the SQLite file's folder, else ./data."""

@@ -11,7 +11,8 @@ from app.api.schemas import ErrorResponse
 from app.grading.grade import MAX_SOURCE_BYTES
 
 __all__ = ["COURSE_ERRORS", "LoginRequest", "Me", "SourceBody", "LatePolicy", "AssignmentIn", "AssignmentPatch", "TokenOut",
-           "assignment_columns", "GradingState", "GradingProgress", "GradingError", "GRADING_ID_PATTERN", "WAIT_QUERY"]
+           "assignment_columns", "GradingState", "GradingProgress", "GradingError", "GRADING_ID_PATTERN", "WAIT_QUERY",
+           "StalledItem", "BatchStatus"]
 
 
 class _Strict(BaseModel):
@@ -178,6 +179,45 @@ class RetryIn(_Strict):
 
     items: Optional[list[int]] = Field(None, description="item indices (the order of the batch's results)",
                                        max_length=100_000)
+
+
+class StalledItem(BaseModel):
+    """A running item of a batch or regrade that looks stuck, with the worker holding it."""
+
+    index: int = Field(description="the item's index (the order of the batch's results)")
+    student_id: Optional[str]
+    exercise_id: Optional[str]
+    filename: Optional[str]
+    lease_owner: Optional[str] = Field(description="the worker holding the item (kind:host:pid:random)")
+    lease_expires: Optional[float] = Field(description="POSIX time the worker's lease runs out unless renewed")
+    lease_expired: bool = Field(description="true: the lease ran out, its worker is gone (the item is queued again "
+                                            "at the next sweep); false: running longer than LAB_STALL_S")
+    started_at: Optional[float] = Field(description="POSIX time the item was claimed")
+    running_s: Optional[float] = Field(description="seconds since it was claimed")
+    attempts: int = Field(description="how many times it has been claimed")
+    reason: str = Field(description="why it is listed, in words")
+
+
+class BatchStatus(BaseModel):
+    """Progress of a batch or regrade; its results once it has ended."""
+
+    job_id: str
+    kind: str = Field(description="batch (an upload) or regrade")
+    exercise_id: Optional[str]
+    status: Literal["queued", "running", "done", "cancelled", "interrupted", "failed"]
+    done: int = Field(description="finished items (graded or failed)")
+    failed: int
+    total: int
+    elapsed_s: float
+    remaining_s: Optional[float] = Field(description="estimate from the mean time per finished item; null if unknown")
+    error: Optional[str]
+    stalled: list[StalledItem] = Field(description="running items whose lease has expired or that have run longer "
+                                                   "than LAB_STALL_S, lowest index first")
+    recorded: Optional[int] = Field(None, description="once ended: submissions this answer recorded (0 when "
+                                                      "recorded before)")
+    results: Optional[list[dict[str, Any]]] = Field(None, description="once ended: one entry per file (student_id, "
+                                                                      "exercise_id, filename, status, message, score, "
+                                                                      "max_score)")
 
 
 class RetryOut(BaseModel):

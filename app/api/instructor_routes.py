@@ -12,7 +12,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import PlainTextResponse
 
 from app.api.auth_routes import course_service, principal
-from app.api.course_schemas import (COURSE_ERRORS, AssignmentIn, AssignmentPatch, RetryIn, RetryOut,
+from app.api.course_schemas import (COURSE_ERRORS, AssignmentIn, AssignmentPatch, BatchStatus, RetryIn, RetryOut,
                                     assignment_columns)
 from app.course.service import CourseError, Principal
 
@@ -122,12 +122,17 @@ async def create_batch(request: Request, exercise: Optional[str] = Query(
     return course_service(request).create_batch(data, exercise or fields.get("exercise") or None)
 
 
-@router.get("/batches/{job_id}", summary="Progress of a batch or regrade; results when finished")
+# exclude_unset: `recorded` and `results` appear only once the job has ended, as before the model
+@router.get("/batches/{job_id}", response_model=BatchStatus, response_model_exclude_unset=True,
+            summary="Progress of a batch or regrade; results when finished")
 def batch_status(job_id: str, request: Request) -> dict[str, Any]:
+    """Counts and timing; `stalled` lists the running items whose lease has expired (their worker is gone)
+    or that have run longer than LAB_STALL_S, with the worker holding each."""
     return course_service(request).batch_status(job_id)
 
 
-@router.delete("/batches/{job_id}", summary="Cancel a batch or regrade")
+@router.delete("/batches/{job_id}", response_model=BatchStatus, response_model_exclude_unset=True,
+               summary="Cancel a batch or regrade")
 def cancel_batch(job_id: str, request: Request) -> dict[str, Any]:
     return course_service(request).cancel_batch(job_id)
 

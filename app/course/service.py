@@ -1075,10 +1075,29 @@ class CourseService:
             raise _not_found(("path", "job_id"), f"no batch or regrade job {job_id!r}")
         out = {"job_id": job_id, "kind": cj.kind, "exercise_id": cj.exercise_id, "status": prog.status,
                "done": prog.done, "failed": prog.failed, "total": prog.total, "elapsed_s": prog.elapsed_s,
-               "remaining_s": prog.remaining_s, "error": prog.error}
+               "remaining_s": prog.remaining_s, "error": prog.error, "stalled": self._stalled_items(job_id)}
         if prog.status in ("done", "cancelled", "failed"):
             out["recorded"] = self._record_job(cj)
             out["results"] = self._job_results(job_id)
+        return out
+
+    def _stalled_items(self, job_id: str) -> list[dict[str, Any]]:
+        """The job's running items that look stuck, with the worker holding each: under an expired lease (the
+        worker is gone; a sweep queues the item again soon) or claimed more than LAB_STALL_S ago."""
+        now, stall_s = time.time(), self.settings.stall_s  # the store's times are POSIX time, not self.clock
+        out = []
+        for it in self.store.stalled_items(job_id, stall_s, now):
+            e = it.params if isinstance(it.params, dict) else {}
+            running_s = now - it.started_at if it.started_at is not None else None
+            expired = it.lease_expires is not None and it.lease_expires < now
+            if expired:
+                why = f"lease expired {now - it.lease_expires:.0f} s ago: its worker is gone, it is queued again soon"
+            else:
+                why = f"running for {running_s:.0f} s, longer than LAB_STALL_S ({stall_s:g} s)"
+            out.append({"index": it.idx, "student_id": e.get("student_id"), "exercise_id": e.get("exercise_id"),
+                        "filename": e.get("filename"), "lease_owner": it.lease_owner,
+                        "lease_expires": it.lease_expires, "lease_expired": expired, "started_at": it.started_at,
+                        "running_s": running_s, "attempts": it.attempts, "reason": why})
         return out
 
     def cancel_batch(self, job_id: str) -> dict[str, Any]:

@@ -225,11 +225,25 @@ async function pollBatch() {
     const eta = p.remaining_s !== null && p.remaining_s !== undefined && !DONE.has(p.status) ? `, about ${Math.ceil(p.remaining_s)} s left` : "";
     $("batch-label").textContent = `Grading: ${done} of ${total}${p.failed ? ` (${p.failed} failed)` : ""}`;
     $("batch-status").textContent = `${p.status}${eta}${p.elapsed_s ? ` · ${Number(p.elapsed_s).toFixed(0)} s elapsed` : ""}`;
+    showStalled(p.stalled || []);
     if (DONE.has(p.status)) { finishBatch(p); return; }
   } catch (err) {
     $("batch-status").textContent = `Could not read the progress (retrying): ${err.message}`;
   }
   state.poll = setTimeout(pollBatch, 800);
+}
+
+// Items whose lease expired (their worker is gone) or that run longer than LAB_STALL_S, with the worker
+// holding each: the instructor sees which files are stuck and where, before the batch is given up on.
+function showStalled(items) {
+  const box = $("batch-stalled");
+  box.hidden = !items.length;
+  if (!items.length) { box.replaceChildren(); return; }
+  const rows = items.map((s) => ({ item: s.index, student: s.student_id, file: s.filename, worker: s.lease_owner,
+                                   attempts: s.attempts, why: s.reason }));
+  // no role="alert": the list is redrawn at every poll and must not be announced again each time
+  box.replaceChildren(el("p", { class: "warnbox" }, `${items.length} item(s) look stalled:`),
+    table(["item", "student", "file", "worker", "attempts", "why"], rows, "stalled items"));
 }
 
 function finishBatch(p) {
