@@ -1,4 +1,4 @@
-"""Grading one submission: load it in a fresh process per check, run the checks, build the report."""
+"""Grading one submission: load it in fresh processes (one per simulating check), run the checks, build the report."""
 
 from __future__ import annotations
 
@@ -112,11 +112,15 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
             with finished_lock:
                 finished[0] += 1
 
-    # Checks that only evaluate functions share one process, run in order; every simulating
-    # check gets its own process, so a hang or crash there cannot spoil another check. The
-    # groups run side by side (the grader mostly waits for the student's process); results
-    # do not depend on the order because each check seeds its own sampling.
-    groups = [[c for c in checks if c.type not in SIMULATING]] + [[c] for c in checks if c.type in SIMULATING]
+    # Every simulating check starts from the freshly loaded module in a process of its own, so that
+    # nothing a simulation did (a payload given to configure(), a dual-rate law's cache) carries over
+    # into another. The process that loaded the file serves the first simulating check and then the
+    # checks that only evaluate functions, in order: one process start fewer per grading (the start,
+    # mostly numpy's import, costs as much CPU as a simulation). A timeout or crash gives the rest of
+    # a group a fresh process. The groups run side by side (the grader mostly waits for the student's
+    # process); results do not depend on the order because each check seeds its own sampling.
+    simulating = [c for c in checks if c.type in SIMULATING]
+    groups = [simulating[:1] + [c for c in checks if c.type not in SIMULATING]] + [[c] for c in simulating[1:]]
     groups = [g for g in groups if g]
     try:  # the first group's process doubles as the check that the file loads at all
         first = runner.start(source, timeout=budget)
