@@ -110,6 +110,40 @@ def test_a_refused_result_write_waits_twice_as_long_each_time_and_is_never_dropp
     assert all(why == f"OSError: disk I/O error (item {j})" for j, why, _ in logged), logged
 
 
+def test_a_database_outage_is_logged_once_and_its_end_once(tmp_path, caplog, monkeypatch):
+    """While the store refuses every claim, the runner's scheduling step fails every half second; it says so
+    once, with the reason (no traceback for a database error), and once more when it works again. The job
+    then ends as if nothing had happened."""
+    caplog.set_level(logging.WARNING, logger="app.jobs.executor")
+    store = Store(f"sqlite:///{tmp_path}/lab.db")
+    store.create_all()
+    pool = LocalProcessPool(1)
+    executor = LocalJobExecutor(store, pool, lease_s=30.0)
+    real, refusals = store.claim_items, [8]  # eight scheduling rounds, four seconds of outage
+
+    def down(*args, **kwargs):
+        if refusals[0]:
+            refusals[0] -= 1
+            raise sqlalchemy.exc.OperationalError("SELECT", {}, Exception("database is locked"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(store, "claim_items", down)
+    executor.start()
+    try:
+        job_id = executor.submit(JobSpec("sweep", "builtins:dict", [({"i": 0}, {"status": "ok"})]))
+        final = wait(executor, job_id, timeout=60, poll=0.05)
+    finally:
+        executor.shutdown()
+        pool.shutdown()
+        store.close()
+    assert refusals == [0] and (final.status, final.done) == ("done", 1), final
+    said = [r for r in caplog.records if "scheduling" in r.getMessage()]
+    assert [r.getMessage() for r in said] == [
+        "job runner: scheduling failed (Exception: database is locked); trying again",
+        "job runner: scheduling works again"], [r.getMessage() for r in said]
+    assert not said[0].exc_info  # one line, not a traceback
+
+
 # -- a. a pool worker killed ---------------------------------------------------------------------------------
 def test_a_pool_worker_killed_mid_batch_is_replaced_and_its_item_graded_again(tmp_path, expected, caplog):
     """SIGKILL to the worker process grading an item: the item goes back to pending (not failed: a grading

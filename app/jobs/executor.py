@@ -165,6 +165,7 @@ class LocalJobExecutor:
         self.lease_s, self.max_attempts = lease_s, max_attempts
         self.owner = owner_id("local")
         self._next_lease_work = 0.0
+        self._complaints = _Complaints()
         # Results to record again (database errors): (due, current backoff, job id, index, future).
         self._retries: list[tuple[float, float, str, int, Future]] = []
         self._lock = threading.Lock()
@@ -395,12 +396,14 @@ class LocalJobExecutor:
             keys = [(j, i) for j, futures in self._active.items() for i in futures]
         try:
             self.store.renew_leases(self.owner, keys, self.lease_s)
-        except Exception:  # noqa: BLE001
-            log.warning("job runner: renewing %d lease(s) failed", len(keys), exc_info=True)
+            self._complaints.ok("renewing leases")
+        except Exception as exc:  # noqa: BLE001
+            self._complaints.failed("renewing leases", exc)
         try:
             requeued, failed = self.store.sweep_expired(self.BACKEND, self.max_attempts)
-        except Exception:  # noqa: BLE001
-            log.warning("job runner: sweeping expired leases failed", exc_info=True)
+            self._complaints.ok("sweeping expired leases")
+        except Exception as exc:  # noqa: BLE001
+            self._complaints.failed("sweeping expired leases", exc)
             return
         if requeued or failed:
             log.info("job runner: %d item(s) with an expired lease re-queued, %d failed", len(requeued),
@@ -431,18 +434,13 @@ class LocalJobExecutor:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            try:
-                self._retry_records()
-            except Exception:
-                log.exception("job runner: recording failed")
-            try:
-                self._lease_work()
-            except Exception:
-                log.exception("job runner: lease upkeep failed")
-            try:
-                self._fill()
-            except Exception:  # a database hiccup must not kill the runner
-                log.exception("job runner: scheduling failed")
+            for what, step in (("recording", self._retry_records), ("lease upkeep", self._lease_work),
+                               ("scheduling", self._fill)):
+                try:
+                    step()
+                    self._complaints.ok(what)
+                except Exception as exc:  # noqa: BLE001 -- a database hiccup must not kill the runner
+                    self._complaints.failed(what, exc)
             try:
                 ev = self._events.get(timeout=0.5)
             except queue.Empty:
@@ -461,6 +459,25 @@ class LocalJobExecutor:
                     self._record(job_id, idx, fut)
                 except Exception:
                     log.exception("job runner: recording item %s of job %s failed", idx, job_id)
+
+
+class _Complaints:
+    """Log a failing step once, with its reason, when it starts failing or its reason changes, and once when
+    it works again: a database outage must not print a traceback every half second."""
+
+    def __init__(self) -> None:
+        self._failing: dict[str, str] = {}
+
+    def failed(self, what: str, exc: BaseException) -> None:
+        reason = _reason(exc)
+        if self._failing.get(what) != reason:
+            self._failing[what] = reason
+            log.warning("job runner: %s failed (%s); trying again", what, reason,
+                        exc_info=not isinstance(exc, OSError) and "sqlalchemy" not in type(exc).__module__)
+
+    def ok(self, what: str) -> None:
+        if self._failing.pop(what, None) is not None:
+            log.warning("job runner: %s works again", what)
 
 
 def _reason(exc: BaseException) -> str:
