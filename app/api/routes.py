@@ -69,12 +69,19 @@ async def create_simulation(
     body: SimulationRequest, request: Request,
     points: Optional[int] = Query(None, ge=2, le=1_000_000,
                                   description="decimate the series to this many samples (default 400)"),
-) -> dict[str, Any]:
+    fields: Optional[str] = Query(
+        None, examples=["series,metrics"],
+        description="only these parts, comma-separated (default: everything): `series` (t, q, qd, qdd, tau, "
+                    "q_d, qd_d, error, signals), `metrics`, `frames`, `overlays` (ideal_error, lyapunov), or any "
+                    "of those fields by name; status, message, t_stop, servo_rate, points, engine and model are "
+                    "always sent. An unknown name is a 422 that lists the allowed ones."),
+) -> Response:
     """Simulate a scenario document in a worker process and return the decimated series,
     full-rate metrics, 3-D frames, the ideal error of eq. 10.17 (partitioned laws) and the
-    Lyapunov function of eq. 10.47 (PD + gravity). A run that diverges is a normal
-    response with ``status: "diverged"`` and a message saying when and why."""
-    return await _services(request).simulate(body, points)
+    Lyapunov function of eq. 10.47 (PD + gravity), or only the parts named by ``fields``.
+    A run that diverges is a normal response with ``status: "diverged"`` and a message
+    saying when and why."""
+    return await _services(request).simulate(body, points, fields)
 
 
 @router.post("/sweeps", status_code=202, response_model=SweepAccepted, tags=["sweeps"], responses=_422,

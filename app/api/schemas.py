@@ -144,7 +144,10 @@ class Lyapunov(BaseModel):
 
 
 class SimulationResponse(BaseModel):
-    """A run: decimated time series, full-rate metrics, frames for a 3-D view and overlays."""
+    """A run: decimated time series, full-rate metrics, frames for a 3-D view and overlays.
+
+    With ``?fields=`` only the parts named there follow the header (status .. model); the others are
+    left out of the answer rather than sent empty."""
 
     status: Literal["ok", "diverged", "domain_error", "controller_error", "failed"] = Field(
         description="failed = the server could not finish the run (time limit, worker crash)")

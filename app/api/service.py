@@ -16,20 +16,23 @@ from typing import Any, Optional
 
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import SQLAlchemyError
+from starlette.responses import Response
 
 from app.api.errors import ApiError
 from app.api.results import results_csv, run_record
-from app.api.schemas import SimulationRequest
+from app.api.schemas import SimulationRequest, SimulationResponse
 from app.jobs import JobSpec, LocalJobExecutor, LocalProcessPool, PoolClosed, TaskError, TimeLimitExceeded, WorkerCrashed
 from app.jobs.sweep import SweepError, SweepRequest, expand_sweep
-from app.jobs.tasks import SIMULATION_TASK, SWEEP_RUN_TASK
+from app.jobs.tasks import (FIELD_GROUPS, SELECTABLE_FIELDS, SIMULATION_TASK, SWEEP_RUN_TASK, encode_response,
+                            select_fields)
 from app.sim.scenario import tick_count, tick_limit_message
 from app.settings import Settings
 from app.store import Store
 from app.store.preflight import StorageError, check_database, check_folder, check_writable, describe_db_error
 from app.store.writer_lock import check_free
 
-__all__ = ["Services", "DEFAULT_POINTS", "FastPathWarmer", "JOB_TOKEN_HEADER", "job_token_digest"]
+__all__ = ["Services", "DEFAULT_POINTS", "FastPathWarmer", "JOB_TOKEN_HEADER", "job_token_digest", "parse_fields",
+           "FIELD_NAMES"]
 
 log = logging.getLogger("app.api")
 
@@ -44,6 +47,28 @@ def job_token_digest(token: str) -> str:
 
 #: Samples per series when the request does not say.
 DEFAULT_POINTS = 400
+
+#: What ``POST /api/simulations?fields=`` accepts: the groups, then the single fields.
+FIELD_NAMES = (*FIELD_GROUPS, *SELECTABLE_FIELDS)
+
+
+def parse_fields(raw: Optional[str]) -> Optional[list[str]]:
+    """The names of a ``fields`` query (comma-separated), or None (everything) when it is absent.
+
+    Raises a 422 :class:`ApiError` at ``query.fields`` naming an unknown name and listing the allowed ones.
+    """
+    if raw is None:
+        return None
+    names = [n.strip() for n in raw.split(",") if n.strip()]
+    allowed = ", ".join(FIELD_NAMES)
+    if not names:
+        raise ApiError(422, [(("query", "fields"), f"name at least one of: {allowed} (or leave fields out for "
+                                                   "everything)")])
+    try:
+        select_fields(names)
+    except ValueError as exc:
+        raise ApiError(422, [(("query", "fields"), f"unknown field {str(exc)!r}; allowed: {allowed}")]) from None
+    return list(dict.fromkeys(names))
 
 
 class FastPathWarmer:
@@ -207,9 +232,15 @@ class Services:
         if ticks > self.settings.max_ticks:
             raise ApiError(422, [((*loc, "duration"), tick_limit_message(ticks, self.settings.max_ticks, server=True))])
 
-    async def simulate(self, req: SimulationRequest, points_query: Optional[int]) -> dict[str, Any]:
-        """Run one scenario in the pool (never on the event loop) and return the response body."""
+    async def simulate(self, req: SimulationRequest, points_query: Optional[int],
+                       fields_query: Optional[str] = None) -> Response:
+        """Run one scenario in the pool (never on the event loop) and return the response.
+
+        The worker builds and encodes the JSON (``app.jobs.tasks.simulation_task``); the bytes it sends
+        back are the body as they are, with only the ``fields`` asked for (default: all of them).
+        """
         _, pool, _ = self._need()
+        fields = parse_fields(fields_query)
         points = req.points if req.points is not None else (points_query or DEFAULT_POINTS)
         if points > self.settings.max_points:
             where = ("body", "points") if req.points is not None else ("query", "points")
@@ -219,14 +250,12 @@ class Services:
         doc = req.model_dump(mode="json", exclude={"points"}, exclude_unset=True)
         doc["engine"] = engine  # resolved here, so that the response can say which one ran
         try:
-            fut = pool.submit(SIMULATION_TASK, {"scenario": doc, "points": points},
+            fut = pool.submit(SIMULATION_TASK, {"scenario": doc, "points": points, "fields": fields, "engine": engine},
                               timeout=self.settings.run_time_limit_s, priority=0)
         except PoolClosed:
             raise ApiError(503, [((), "the server is shutting down")], "unavailable") from None
         try:
-            body = await asyncio.wrap_future(fut)
-            body["engine"] = engine
-            return body
+            return Response(await asyncio.wrap_future(fut), media_type="application/json")
         except asyncio.CancelledError:
             pool.cancel(fut)  # the client went away: free the worker
             raise
@@ -239,8 +268,12 @@ class Services:
             message = f"error: {exc}"
         except PoolClosed:
             raise ApiError(503, [((), "the server is shutting down")], "unavailable") from None
-        return {"status": "failed", "message": message, "t_stop": None, "servo_rate": req.servo_rate,
-                "points": 0, "engine": engine}
+        body = SimulationResponse(status="failed", message=message, t_stop=None, servo_rate=req.servo_rate, points=0,
+                                  engine=engine).model_dump(mode="json")
+        if fields is not None:
+            keep = select_fields(fields)
+            body = {k: v for k, v in body.items() if k in keep or k not in SELECTABLE_FIELDS}
+        return Response(encode_response(body), media_type="application/json")
 
     def _engine(self, req: SimulationRequest) -> str:
         """``"fast"``, ``"hybrid"`` or ``"plain"`` for this request.

@@ -295,6 +295,26 @@ class Arm(Model):
     def joint_positions(self, q: Any) -> np.ndarray:
         """Points to draw, base to tool point, shape (k, 3): the base, each joint origin away from the base, and the tool point (n + 1 points for the planar arms)."""
 
+    def joint_positions_many(self, q: Any) -> np.ndarray:
+        """:meth:`joint_positions` for every row of ``q`` (shape (k, n)) at once: shape (k, points, 3).
+
+        Equal, bit for bit, to stacking ``joint_positions(q[i])``. A class
+        that defines ``_joint_positions_batch(q)`` next to its
+        ``joint_positions`` (the closed-form arms: the same formulas over
+        arrays) gets that; any other arm, or a subclass that overrides
+        ``joint_positions`` alone, the row-by-row loop.
+        """
+        rows = np.asarray(q, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != self.n:
+            raise InputError(f"q must be a k x {self.n} array, got shape {rows.shape}")
+        owner = next(c for c in type(self).__mro__ if "joint_positions" in c.__dict__)
+        batch = owner.__dict__.get("_joint_positions_batch")
+        if batch is not None and np.isfinite(rows).all():  # a non-finite row: the loop raises joint_positions' error
+            return batch(self, rows)
+        if len(rows) == 0:
+            return np.zeros((0, len(self.joint_positions(self.default_state())), 3))
+        return np.array([self.joint_positions(r) for r in rows])
+
     @abstractmethod
     def tool_pose(self, q: Any) -> np.ndarray:
         """The task-space vector chi (tool position, and orientation for 3 joints)."""

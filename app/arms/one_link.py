@@ -69,6 +69,14 @@ class OneLinkArm(Arm):
         l = self.params.l
         return np.array([[0.0, 0.0, 0.0], [l * np.cos(q[0]), l * np.sin(q[0]), 0.0]])
 
+    def _joint_positions_batch(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`joint_positions` of each row of q, (k, 1) -> (k, 2, 3), by the same operations."""
+        l = self.params.l
+        out = np.zeros((len(q), 2, 3))
+        out[:, 1, 0] = l * np.cos(q[:, 0])
+        out[:, 1, 1] = l * np.sin(q[:, 0])
+        return out
+
     def tool_pose(self, q: Any) -> np.ndarray:
         return self.joint_positions(q)[-1, :2]
 

@@ -143,6 +143,15 @@ class ThreeLinkArm(Arm):
         pts = np.vstack([np.zeros(2), np.cumsum(steps, axis=0)])
         return np.column_stack([pts, np.zeros(4)])
 
+    def _joint_positions_batch(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`joint_positions` of each row of q, (k, 3) -> (k, 4, 3), by the same operations."""
+        angles = np.cumsum(q, axis=1)
+        lengths = np.array(self.link_lengths())
+        out = np.zeros((len(q), 4, 3))
+        out[:, 1:, 0] = np.cumsum(lengths * np.cos(angles), axis=1)
+        out[:, 1:, 1] = np.cumsum(lengths * np.sin(angles), axis=1)
+        return out
+
     def tool_pose(self, q: Any) -> np.ndarray:
         """chi = (x, y, phi) of the tool point, phi = theta1 + theta2 + theta3."""
         q = as_vector(q, 3, "q")

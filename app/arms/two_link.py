@@ -150,6 +150,16 @@ class TwoLinkArm(Arm):
         tip = elbow + p.l2 * np.array([np.cos(q[0] + q[1]), np.sin(q[0] + q[1])])
         return np.array([[0.0, 0.0, 0.0], [*elbow, 0.0], [*tip, 0.0]])
 
+    def _joint_positions_batch(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`joint_positions` of each row of q, (k, 2) -> (k, 3, 3), by the same operations."""
+        p = self.params
+        out = np.zeros((len(q), 3, 3))
+        out[:, 1, 0] = p.l1 * np.cos(q[:, 0])
+        out[:, 1, 1] = p.l1 * np.sin(q[:, 0])
+        out[:, 2, 0] = out[:, 1, 0] + p.l2 * np.cos(q[:, 0] + q[:, 1])
+        out[:, 2, 1] = out[:, 1, 1] + p.l2 * np.sin(q[:, 0] + q[:, 1])
+        return out
+
     def tool_pose(self, q: Any) -> np.ndarray:
         """chi = (x, y) of the tip."""
         return self.joint_positions(q)[-1, :2]

@@ -3,26 +3,33 @@
 A task is a top-level function of one JSON-like payload (so it pickles and
 can be named ``"app.jobs.tasks:simulation_task"``); everything here calls
 into the simulation library, nothing does physics of its own.
+
+The API's answer is built and encoded here, in the worker: the series are
+decimated first, rounded as arrays (:func:`app.sim.results.round_significant`)
+and written by orjson straight from the arrays, so the server's event loop
+receives one ``bytes`` object and sends it as it is.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Iterable
 
 import numpy as np
+import orjson
 
 from app.analysis.error_dynamics import damping_regime, ideal_error_response
 from app.analysis.lyapunov import pd_gravity_lyapunov, pd_gravity_vdot
 from app.control.base import gain_vector
 from app.control.gains import ServoGains
 from app.arms.base import Arm, Model
-from app.sim.results import result_to_dict
+from app.sim.results import round_scalar, round_significant
 from app.sim.scenario import Scenario, run_scenario
 from app.sim.simulator import SimResult
 
-__all__ = ["simulation_task", "sweep_run_task", "simulation_response", "frames", "ideal_error_overlay",
-           "lyapunov_overlay", "FRAME_RATE", "SIGNIFICANT_DIGITS"]
+__all__ = ["simulation_task", "sweep_run_task", "simulation_response", "encode_response", "frames",
+           "ideal_error_overlay", "lyapunov_overlay", "select_fields", "FRAME_RATE", "SIGNIFICANT_DIGITS",
+           "HEADER_FIELDS", "SERIES_FIELDS", "SELECTABLE_FIELDS", "FIELD_GROUPS"]
 
 #: Most animation frames per second of simulated time.
 FRAME_RATE = 60.0
@@ -32,18 +39,48 @@ SIGNIFICANT_DIGITS = 6
 SIMULATION_TASK = "app.jobs.tasks:simulation_task"
 SWEEP_RUN_TASK = "app.jobs.tasks:sweep_run_task"
 
+#: Always in a response, whatever ``fields`` selects.
+HEADER_FIELDS = ("status", "message", "t_stop", "servo_rate", "points", "engine", "model")
+#: The decimated time series.
+SERIES_FIELDS = ("t", "q", "qd", "qdd", "tau", "q_d", "qd_d", "error", "signals")
+#: What ``fields`` may name one by one, in the response's order.
+SELECTABLE_FIELDS = (*SERIES_FIELDS, "metrics", "frames", "ideal_error", "lyapunov")
+#: Names that stand for several fields.
+FIELD_GROUPS = {"series": SERIES_FIELDS, "overlays": ("ideal_error", "lyapunov")}
 
-def _round(x: Any, digits: int = SIGNIFICANT_DIGITS) -> Any:
-    """Round floats to ``digits`` significant digits (JSON size); non-finite -> None."""
-    if isinstance(x, float):
-        if not math.isfinite(x):
-            return None
-        return float(f"{x:.{digits}g}")
-    if isinstance(x, list):
-        return [_round(v, digits) for v in x]
+
+def select_fields(names: Iterable[str] | None) -> frozenset[str]:
+    """The selectable fields that ``names`` (fields and groups) stand for; None = all of them.
+
+    Raises ValueError naming the first unknown name.
+    """
+    if names is None:
+        return frozenset(SELECTABLE_FIELDS)
+    out: set[str] = set()
+    for name in names:
+        if name in FIELD_GROUPS:
+            out.update(FIELD_GROUPS[name])
+        elif name in SELECTABLE_FIELDS:
+            out.add(name)
+        else:
+            raise ValueError(name)
+    return frozenset(out)
+
+
+def _rounded(x: Any, digits: int = SIGNIFICANT_DIGITS) -> Any:
+    """Float arrays and floats to ``digits`` significant digits (non-finite: NaN in arrays, which
+    :func:`encode_response` writes as null, None for a float), through dicts and lists; the rest as it is."""
+    if isinstance(x, np.ndarray):
+        if np.issubdtype(x.dtype, np.floating):
+            return round_significant(x, digits)
+        if x.dtype.kind in "biu":
+            return np.ascontiguousarray(x)
+        return _rounded(x.tolist(), digits)
     if isinstance(x, dict):
-        return {k: _round(v, digits) for k, v in x.items()}
-    return x
+        return {k: _rounded(v, digits) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_rounded(v, digits) for v in x]
+    return round_scalar(x, digits)
 
 
 def _finite(x: Any) -> Any:
@@ -65,11 +102,12 @@ def _decimation(n: int, max_points: int) -> np.ndarray:
 
 
 def frames(plant: Model, result: SimResult, rate: float = FRAME_RATE) -> dict[str, Any]:
-    """Frames for a 3-D view, at most ``rate`` per second of simulated time.
+    """Frames for a 3-D view, at most ``rate`` per second of simulated time (arrays, not rounded).
 
     For an :class:`~app.arms.base.Arm`: the points of the drawn chain
-    (base, joints, tool) from ``joint_positions`` per frame; for any other
-    model: the coordinate values q per frame.
+    (base, joints, tool) per frame, from ``joint_positions_many`` (every
+    frame in one array operation); for any other model: the coordinate
+    values q per frame.
     """
     n = len(result.t)
     if n == 0:
@@ -80,11 +118,11 @@ def frames(plant: Model, result: SimResult, rate: float = FRAME_RATE) -> dict[st
     idx = np.unique(np.clip(np.rint(tf * result.servo_rate).astype(int), 0, n - 1))
     if isinstance(plant, Arm):
         kind = "arm"
-        positions = [np.asarray(plant.joint_positions(result.q[i])).tolist() for i in idx]
+        positions = plant.joint_positions_many(result.q[idx])
     else:
         kind = "coordinates"
-        positions = result.q[idx].tolist()
-    return {"kind": kind, "fps": fps, "t": result.t[idx].tolist(), "positions": positions}
+        positions = result.q[idx]
+    return {"kind": kind, "fps": fps, "t": result.t[idx], "positions": positions}
 
 
 def ideal_error_overlay(scenario: Scenario, result: SimResult, idx: np.ndarray) -> dict[str, Any] | None:
@@ -92,7 +130,7 @@ def ideal_error_overlay(scenario: Scenario, result: SimResult, idx: np.ndarray) 
 
     Only the partitioned family (computed torque and its variants, whose
     parameters are :class:`~app.control.gains.ServoGains`) makes the closed
-    loop edd + Kv ed + Kp e = 0; other laws get None.
+    loop edd + Kv ed + Kp e = 0; other laws get None. Arrays, not rounded.
     """
     from app.control import CONTROLLERS
 
@@ -102,14 +140,14 @@ def ideal_error_overlay(scenario: Scenario, result: SimResult, idx: np.ndarray) 
     n = result.q.shape[1]
     kp, kv = params_cls(**scenario.controller.params).servo_gains(n)
     t = result.t[idx] - result.t[0]
-    e, _ = ideal_error_response(t, result.error[0], result.error_dot[0], kp, kv)
-    return {"kp": kp.tolist(), "kv": kv.tolist(),
-            "regime": [damping_regime(float(p), float(v)) for p, v in zip(kp, kv)],
-            "error": e.tolist()}
+    e0, ed0 = result.q_d[0] - result.q[0], result.qd_d[0] - result.qd[0]  # row 0 of error, error_dot
+    e, _ = ideal_error_response(t, e0, ed0, kp, kv)
+    return {"kp": np.asarray(kp, dtype=float), "kv": np.asarray(kv, dtype=float),
+            "regime": [damping_regime(float(p), float(v)) for p, v in zip(kp, kv)], "error": e}
 
 
 def lyapunov_overlay(scenario: Scenario, plant: Model, result: SimResult, idx: np.ndarray) -> dict[str, Any] | None:
-    """v(t) of eq. 10.47 and vdot of eq. 10.48 along the run, for the PD + gravity regulator."""
+    """v(t) of eq. 10.47 and vdot of eq. 10.48 along the run, for the PD + gravity regulator (arrays)."""
     if scenario.controller.name != "pd_gravity" or len(result.t) == 0:
         return None
     from app.control import CONTROLLERS
@@ -121,30 +159,68 @@ def lyapunov_overlay(scenario: Scenario, plant: Model, result: SimResult, idx: n
         v = pd_gravity_lyapunov(plant, result.q[idx], result.qd[idx], result.q_d[idx], kp)
     except (ValueError, np.linalg.LinAlgError):
         return None  # the plant left its domain at the end of the run
-    return {"v": v.tolist(), "vdot": pd_gravity_vdot(result.qd[idx], kd).tolist()}
+    return {"v": v, "vdot": pd_gravity_vdot(result.qd[idx], kd)}
 
 
-def simulation_response(scenario: Scenario, result: SimResult, points: int) -> dict[str, Any]:
-    """The API's view of a run: decimated series, full-rate metrics, frames and overlays."""
+def simulation_response(scenario: Scenario, result: SimResult, points: int,
+                        fields: Iterable[str] | None = None, engine: str | None = None) -> dict[str, Any]:
+    """The API's view of a run: decimated series, full-rate metrics, frames and overlays.
+
+    ``fields`` (names of :data:`SELECTABLE_FIELDS` or :data:`FIELD_GROUPS`;
+    None = all) says which parts to build; the header (:data:`HEADER_FIELDS`)
+    is always there, and the keys come in the order of the API's
+    ``SimulationResponse``. Series, frames and overlays are float arrays
+    rounded to :data:`SIGNIFICANT_DIGITS` significant digits (NaN where not
+    finite), the metrics plain numbers at full precision (None where not
+    finite): :func:`encode_response` makes the JSON.
+    """
+    want = select_fields(fields)
     plant = scenario.model.build()
     idx = _decimation(len(result.t), points)
-    data = result_to_dict(result, max_points=points)
-    metrics = _finite(data.pop("metrics"))
-    data = _round(data)
-    data["metrics"] = metrics
-    data["points"] = len(data["t"])
-    data["model"] = {"name": plant.name, "n": plant.n, "coordinate_names": list(plant.coordinate_names),
-                     "angular": plant.angular}
-    data["frames"] = _round(frames(plant, result))
-    data["ideal_error"] = _round(ideal_error_overlay(scenario, result, idx))
-    data["lyapunov"] = _round(lyapunov_overlay(scenario, plant, result, idx))
-    return data
+    body: dict[str, Any] = {
+        "status": result.status, "message": result.message,
+        "t_stop": round_scalar(result.t_stop, SIGNIFICANT_DIGITS),
+        "servo_rate": round_scalar(result.servo_rate, SIGNIFICANT_DIGITS),
+        "points": len(idx), "engine": engine,
+        "model": {"name": plant.name, "n": plant.n, "coordinate_names": list(plant.coordinate_names),
+                  "angular": plant.angular},
+    }
+    # decimate first: every series below is derived from the kept rows only
+    rows = {"t": result.t, "q": result.q, "qd": result.qd, "qdd": result.qdd, "tau": result.tau,
+            "q_d": result.q_d, "qd_d": result.qd_d}
+    kept = {k: np.asarray(v)[idx] for k, v in rows.items() if k in want or (k in ("q", "q_d") and "error" in want)}
+    for name in SELECTABLE_FIELDS:
+        if name not in want:
+            continue
+        if name in rows:
+            body[name] = _rounded(kept[name])
+        elif name == "error":
+            body[name] = _rounded(kept["q_d"] - kept["q"])
+        elif name == "signals":
+            body[name] = {k: _rounded(np.asarray(v)[idx]) for k, v in result.signals.items()}
+        elif name == "metrics":
+            body[name] = _finite(result.metrics())
+        elif name == "frames":
+            body[name] = _rounded(frames(plant, result))
+        elif name == "ideal_error":
+            body[name] = _rounded(ideal_error_overlay(scenario, result, idx))
+        else:
+            body[name] = _rounded(lyapunov_overlay(scenario, plant, result, idx))
+    return body
 
 
-def simulation_task(payload: dict[str, Any]) -> dict[str, Any]:
-    """Worker task: ``{"scenario": document, "points": int}`` -> :func:`simulation_response`."""
+def encode_response(body: dict[str, Any]) -> bytes:
+    """JSON of a :func:`simulation_response` (arrays written by orjson as they are; NaN -> null)."""
+    return orjson.dumps(body, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def simulation_task(payload: dict[str, Any]) -> bytes:
+    """Worker task: ``{"scenario": document, "points": int, "fields": [names] or None, "engine": name}``
+    -> the JSON bytes of :func:`simulation_response`, as the API sends them."""
     scenario = Scenario.model_validate(payload["scenario"])
-    return simulation_response(scenario, run_scenario(scenario), int(payload.get("points", 400)))
+    body = simulation_response(scenario, run_scenario(scenario), int(payload.get("points", 400)),
+                               payload.get("fields"), payload.get("engine"))
+    return encode_response(body)
 
 
 def sweep_run_task(payload: dict[str, Any]) -> dict[str, Any]:
