@@ -9,6 +9,14 @@ const state = { models: [], controllers: [], trajectories: [], presets: {}, runs
 window.lab = state; // for the browser tests and the curious
 state.buildScenario = () => buildScenario();
 
+// What each kind of run asks POST /api/simulations for (?fields=): what the page shows, never the 3-D frames
+// (the 3-D view is drawn by /api/viz/animation from t, q and q_d).
+// A run: the plots, the metrics table and the CSV download (t, q, qd, q_d, error, tau, signals, overlays).
+export const RUN_FIELDS = "t,q,qd,q_d,error,tau,signals,metrics,overlays";
+// Live mode: only what the plots and the metrics table draw.
+export const LIVE_FIELDS = "t,q,q_d,error,tau,signals,metrics,overlays";
+state.fields = { run: RUN_FIELDS, live: LIVE_FIELDS };
+
 const byName = (list, name) => list.find((x) => x.name === name);
 const model = () => byName(state.models, $("model-name").value);
 const nOf = () => (model() && model().n) || 1;
@@ -198,7 +206,7 @@ function fieldError(path, msg) {
 }
 
 /** Show each 422 detail next to the input it names (the longest field path found in its text). */
-function showApiError(err) {
+function showApiError(err, focus = true) {
   const paths = [...document.querySelectorAll("#scenario [data-path]")].map((i) => i.dataset.path).sort((a, b) => b.length - a.length);
   const details = err.detail && err.detail.length ? err.detail : [{ loc: [], msg: err.message }];
   let first = null;
@@ -218,7 +226,7 @@ function showApiError(err) {
   const box = $("form-error");
   box.textContent = `The server did not accept the scenario: ${err.message}`;
   box.hidden = false;
-  if (first) first.focus();
+  if (first && focus) first.focus();
 }
 
 // -- 3-D ------------------------------------------------------------------------------------
@@ -311,9 +319,71 @@ function fromHash() {
   return null;
 }
 
+/** Load a run's motion into the 3-D view (POST /api/viz/animation) and play it. */
+async function loadAnimation(doc, response) {
+  const body = { model: doc.model, t: response.t, q: response.q, q_d: response.q_d };
+  state.anim = body;
+  const viz = await postJSON("/api/viz/animation", body);
+  state.view.load(viz.commands, viz.info);
+  state.view.speed = Number($("speed").value);
+  state.animStale = false;
+  setPlayer(true);
+  state.view.play();
+}
+
+/** Keep a finished run: B becomes A (a live run replaces the live run before it, so A stays the run it is compared with). */
+function keepRun(doc, response, live) {
+  if (!(live && state.runs.B && state.runs.B.live)) state.runs.A = state.runs.B;
+  state.runs.B = { scenario: doc, response, live };
+}
+
+// -- live mode: a run on every change, asking only for what the plots and the table show ----------------------
+let liveTimer = null, liveAbort = null;
+function scheduleLive() {
+  if (!$("live").checked) return;
+  clearTimeout(liveTimer);
+  liveTimer = setTimeout(liveRun, 250);
+}
+
+async function liveRun() {
+  if (liveAbort) liveAbort.abort();  // the answer to an older change is no longer wanted
+  const abort = liveAbort = new AbortController();
+  const status = $("status"), t0 = performance.now();
+  let doc;
+  try { doc = buildScenario(); } catch { return; }  // the forms are being rebuilt
+  try {
+    const response = await postJSON(`/api/simulations?fields=${LIVE_FIELDS}`, doc, { signal: abort.signal });
+    if (abort !== liveAbort) return;
+    clearErrors();
+    if (!response.t || !response.t.length) throw new ApiError(0, `the run failed: ${response.message}`, []);
+    keepRun(doc, response, true);
+    if (response.signals && response.signals.theta_hat) {
+      try { state.runs.B.thetaNames = (await postJSON("/api/viz/estimates", doc)).names; } catch { /* numbered labels then */ }
+    }
+    redraw();
+    state.anim = { model: doc.model, t: response.t, q: response.q, q_d: response.q_d };
+    state.animStale = true;  // the 3-D view loads this run when Play is pressed
+    if (state.view) { state.view.pause(); setPlayer(true); }
+    status.className = response.status === "ok" ? "status ok" : "status error";
+    status.textContent = response.status === "ok" ? `Live: updated in ${Math.round(performance.now() - t0)} ms.`
+      : `Live run ${response.status}: ${response.message}`;
+    history.replaceState(null, "", shareURL(doc));
+    for (const id of ["share", "dl-csv", "dl-html"]) $(id).disabled = false;
+    document.body.dataset.liveRuns = String(Number(document.body.dataset.liveRuns || 0) + 1);
+  } catch (err) {
+    if (err.name === "AbortError" || abort !== liveAbort) return;
+    clearErrors();
+    status.className = "status error";
+    if (err instanceof ApiError && err.status === 422) { showApiError(err, false); status.textContent = "Live: fix the highlighted field."; }
+    else status.textContent = `Live: ${err.message}`;
+  }
+}
+
 async function run(ev) {
   ev.preventDefault();
   clearErrors();
+  if (liveAbort) liveAbort.abort();
+  clearTimeout(liveTimer);
   const doc = buildScenario();
   const btn = $("run"), status = $("status");
   btn.disabled = true;
@@ -323,10 +393,9 @@ async function run(ev) {
   status.replaceChildren(el("span", { class: "spinner", "aria-hidden": "true" }), "Simulating…");
   const timer = setInterval(() => { status.lastChild.textContent = `Simulating… ${((performance.now() - t0) / 1000).toFixed(0)} s`; }, 1000);
   try {
-    const response = await postJSON("/api/simulations", doc);
+    const response = await postJSON(`/api/simulations?fields=${RUN_FIELDS}`, doc);
     if (!response.t || !response.t.length) throw new ApiError(0, `the run failed: ${response.message}`, []);
-    state.runs.A = state.runs.B;
-    state.runs.B = { scenario: doc, response };
+    keepRun(doc, response, false);
     if (response.signals && response.signals.theta_hat) {
       try { state.runs.B.thetaNames = (await postJSON("/api/viz/estimates", doc)).names; } catch { /* numbered labels then */ }
     }
@@ -337,13 +406,7 @@ async function run(ev) {
     history.replaceState(null, "", shareURL(doc));
     for (const id of ["share", "dl-csv", "dl-html"]) $(id).disabled = false;
     status.append(" Loading the 3-D animation…");
-    const body = { model: doc.model, t: response.t, q: response.q, q_d: response.q_d };
-    state.anim = body;
-    const viz = await postJSON("/api/viz/animation", body);
-    state.view.load(viz.commands, viz.info);
-    state.view.speed = Number($("speed").value);
-    setPlayer(true);
-    state.view.play();
+    await loadAnimation(doc, response);
     status.lastChild.remove();
     document.body.dataset.runs = String(Number(document.body.dataset.runs || 0) + 1);
   } catch (err) {
@@ -412,7 +475,19 @@ async function main() {
   $("preset").addEventListener("change", () => { const p = presets[$("preset").value]; if (p) loadScenario(p.scenario); });
   $("scenario").addEventListener("submit", run);
   $("compare").addEventListener("change", redraw);
-  $("play").addEventListener("click", () => (state.view.playing ? state.view.pause() : state.view.play()));
+  $("play").addEventListener("click", async () => {
+    const B = state.runs.B;
+    if (state.animStale && B) {  // a live run: its motion is fetched now, when the 3-D view asks for it
+      $("play").disabled = true;
+      try { await loadAnimation(B.scenario, B.response); } catch (err) { $("status").textContent = `3-D view: ${err.message}`; }
+      finally { $("play").disabled = false; }
+      return;
+    }
+    state.view.playing ? state.view.pause() : state.view.play();
+  });
+  $("live").addEventListener("change", () => { if ($("live").checked) scheduleLive(); });
+  $("scenario").addEventListener("input", scheduleLive);
+  $("scenario").addEventListener("change", (ev) => { if (ev.target.id !== "live") scheduleLive(); });
   $("scrub").addEventListener("input", () => state.view.seek(Number($("scrub").value)));
   $("damping-run").addEventListener("click", () => mapDamping(true));
 

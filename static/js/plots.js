@@ -139,8 +139,9 @@ export function drawDamping(map, run, law) {
 /** The run's series as CSV: t, then q, qd, q_d, error, tau per joint, then the controller signals. */
 export function runCSV(r) {
   const names = (r.model && r.model.coordinate_names) || [];
+  // a live run (?fields=) has no qd: its columns are left out
   const groups = [["q", r.q], ["qd", r.qd], ["q_d", r.q_d], ["error", r.error], ["tau", r.tau],
-                  ...Object.entries(r.signals || {})];
+                  ...Object.entries(r.signals || {})].filter(([, rows]) => rows);
   const cols = [["t", r.t]];
   for (const [key, rows] of groups) columns(rows).forEach((c, j) => cols.push([`${key}_${names[j] || j + 1}`, c]));
   if (r.ideal_error) columns(r.ideal_error.error).forEach((c, j) => cols.push([`ideal_error_${names[j] || j + 1}`, c]));

@@ -203,3 +203,37 @@ def test_shared_link_the_forms_cannot_show_gets_a_message_not_a_broken_page(page
     assert page.is_visible("#form-error")
     assert 'no trajectory "cartesian"' in page.inner_text("#form-error")
     assert page.input_value("#controller-name") == "computed_torque" and errors == []
+
+
+def test_playground_live_mode_asks_only_for_what_it_shows(page, server):
+    """Live mode runs on every change with ?fields= naming what the plots and the metrics table draw (no
+    frames, no qd, qdd, qd_d); the 3-D motion is fetched only when Play asks for it. A run asks for no frames
+    either (the 3-D view is drawn by /api/viz/animation)."""
+    sims: list[str] = []
+    anims: list[str] = []
+    page.on("request", lambda r: sims.append(r.url) if "/api/simulations" in r.url else
+            anims.append(r.url) if "/api/viz/animation" in r.url else None)
+    _open_playground(page, f"{server}/playground#preset=programming_exercise")
+    _run(page, 1)
+    assert len(sims) == 1 and "fields=" in sims[0] and "frames" not in sims[0], sims
+    assert len(anims) == 1
+    page.check("#live")
+    page.fill("[data-path='controller.params.kp']", "400")
+    page.fill("[data-path='controller.params.kv']", "40")
+    wait_js(page, "Number(document.body.dataset.liveRuns || 0) >= 1", timeout=RUN_TIMEOUT_MS)
+    live = sims[1:]
+    assert live and all(u.endswith("/api/simulations?fields=t,q,q_d,error,tau,signals,metrics,overlays")
+                        for u in live), live
+    body = json.loads(page.evaluate("JSON.stringify(window.lab.runs.B.response)"))
+    assert "frames" not in body and "qdd" not in body and "qd" not in body and len(body["t"]) == 400
+    assert sorted(body) == sorted(["status", "message", "t_stop", "servo_rate", "points", "engine", "model", "t", "q",
+                                   "q_d", "error", "tau", "signals", "metrics", "ideal_error", "lyapunov"])
+    # the plots and the table follow: B is the live run (kp = 400), A the run before it
+    wait_js(page, "window.lab.runs.B.scenario.controller.params.kp === 400 && window.lab.runs.B.live", timeout=30_000)
+    heads = page.eval_on_selector_all("#metrics th", "els => els.map(e => e.textContent)")
+    assert any("A (previous)" in h for h in heads), heads
+    assert len(anims) == 1  # no 3-D motion fetched for a live run ...
+    page.click("#play")     # ... until the 3-D view asks
+    wait_js(page, "window.lab.animStale === false", timeout=30_000)
+    assert len(anims) == 2
+    assert not page.console_errors, page.console_errors
