@@ -5,16 +5,22 @@ Run:  python -m bench.api [--requests 31] [--workers 2]
 Starts the real server (uvicorn on a loopback port, the worker pool, the
 fast-path warm-up), waits until the warm-up has finished, then posts the
 programming exercise's scenario (three-link arm, computed torque, 5 s at
-1 kHz) ``--requests`` times, one after the other, and reports the median and
-spread of the round trip and the size of the response. The same work is then
-timed piece by piece in this process: the run itself (compiled and plain
-loop), building the response (decimation to 400 points, rounding, the 3-D
-frames, overlays), JSON encoding, and the pickling of the process hop.
+1 kHz) ``--requests`` times, one after the other, as a browser does
+(gzip accepted), and reports the median and spread of the round trip and
+the size of the response: the whole answer, and the part the playground's
+live mode asks for (``?fields=``). Between the requests, MuJoCo's bare
+Python loop for the same run (``bench.run.mujoco_run``) is timed, so that
+both see the same load; the ratio of the medians is printed (skipped
+without mujoco). The same work is then timed piece by piece in this
+process: the run itself (compiled and plain loop), building the response
+(decimation to 400 points, rounding, the 3-D frames, overlays), JSON
+encoding, the process hop and gzip.
 """
 
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import pickle
 import statistics
@@ -29,6 +35,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 SCENARIO = json.loads((ROOT / "exercises/programming_exercise/scenario.json").read_text())
+#: What the playground's live mode asks for (static/js/playground.js, LIVE_FIELDS).
+LIVE_FIELDS = "t,q,q_d,error,tau,signals,metrics,overlays"
 
 
 def _best(fn, repeat: int = 7) -> float:
@@ -40,35 +48,61 @@ def _best(fn, repeat: int = 7) -> float:
     return best
 
 
+def _mujoco():
+    """MuJoCo's bare loop for the task (bench/run.py's row (c)), or None without mujoco."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return None
+    from bench.run import mujoco_run
+
+    return mujoco_run
+
+
 def parts(out) -> None:
     """The response's cost by parts, in this process (best of 7)."""
+    import numpy as np
+
     from app.jobs import tasks
+    from app.sim.results import round_significant
     from app.sim.scenario import Scenario, run_scenario
 
     sc = Scenario.model_validate(SCENARIO)
     run_scenario(sc, engine="fast")
     res = run_scenario(sc, engine="fast")
     body = tasks.simulation_response(sc, res, 400)
-    plant = sc.model.build()
+    raw = tasks.encode_response(body)
     idx = tasks._decimation(len(res.t), 400)
+    series = [np.asarray(a)[idx] for a in (res.t, res.q, res.qd, res.qdd, res.tau, res.q_d, res.qd_d,
+                                           res.q_d - res.q, *res.signals.values())]
+
+    def build(fields):
+        return lambda: tasks.simulation_response(sc, res, 400, fields)
+
     rows = [
         ("validate the scenario document", lambda: Scenario.model_validate(SCENARIO)),
         ("run, compiled loop (engine fast)", lambda: run_scenario(sc, engine="fast")),
-        ("build the response (all of the below)", lambda: tasks.simulation_response(sc, res, 400)),
-        ("  decimated series + metrics (result_to_dict)",
-         lambda: __import__("app.sim.results", fromlist=["x"]).result_to_dict(res, max_points=400)),
-        ("  rounding to 6 significant digits", lambda: tasks._round(
-            __import__("app.sim.results", fromlist=["x"]).result_to_dict(res, max_points=400))),
-        ("  3-D frames (60 per s, joint_positions)", lambda: tasks.frames(plant, res)),
-        ("  ideal-error overlay (eq. 10.17)", lambda: tasks.ideal_error_overlay(sc, res, idx)),
-        ("pickle + unpickle (the process hop)", lambda: pickle.loads(pickle.dumps(body))),
-        ("JSON encoding", lambda: json.dumps(body)),
+        ("build the response (all of the below)", build(None)),
+        ("  decimated series, rounded (fields=series)", build(["series"])),
+        ("  metrics at the full rate (fields=metrics)", build(["metrics"])),
+        ("  3-D frames, 60 per s (fields=frames)", build(["frames"])),
+        ("  ideal-error overlay, eq. 10.17 (fields=overlays)", build(["overlays"])),
+        (f"  (of the series: rounding {sum(a.size for a in series)} values to 6 significant digits)",
+         lambda: [round_significant(a, 6) for a in series]),
+        ("JSON encoding (orjson, from the arrays)", lambda: tasks.encode_response(body)),
+        ("pickle + unpickle of the JSON (the process hop)", lambda: pickle.loads(pickle.dumps(raw))),
+        ("gzip, level 3 (the server's GZipMiddleware)", lambda: gzip.compress(raw, 3)),
     ]
     out("| part (in one process) | best [ms] |")
     out("|---|---:|")
     for name, fn in rows:
         out(f"| {name} | {_best(fn) * 1e3:.2f} |")
+    mj = _mujoco()
+    if mj is not None:
+        out(f"| (for comparison: MuJoCo's bare loop, bench/run.py (c)) | {_best(mj) * 1e3:.1f} |")
     out(f"| (for comparison: run, plain loop) | {_best(lambda: run_scenario(sc, engine='plain'), 1) * 1e3:.0f} |")
+    out()
+    out(f"Answer: {len(raw) / 1024:.0f} KB of JSON, {len(gzip.compress(raw, 3)) / 1024:.0f} KB gzipped.")
 
 
 def end_to_end(requests: int, workers: int, out) -> None:
@@ -78,6 +112,9 @@ def end_to_end(requests: int, workers: int, out) -> None:
     from app.main import create_app
     from app.settings import Settings
 
+    mujoco_run = _mujoco()
+    if mujoco_run is not None:
+        mujoco_run()  # import and first call outside the timing
     tmp = tempfile.mkdtemp(prefix="bench-api-")
     app = create_app(Settings(database_url=f"sqlite:///{tmp}/bench.db", workers=workers))
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on"))
@@ -88,8 +125,15 @@ def end_to_end(requests: int, workers: int, out) -> None:
         time.sleep(0.01)
     started = time.perf_counter() - t_start
     port = server.servers[0].sockets[0].getsockname()[1]
+    kinds = {"whole answer (default)": "/api/simulations",
+             f"live mode (?fields={LIVE_FIELDS})": f"/api/simulations?fields={LIVE_FIELDS}"}
+    times: dict[str, list[float]] = {k: [] for k in kinds}
+    sizes: dict[str, set[tuple[int, int]]] = {k: set() for k in kinds}
+    engines: set[str] = set()
+    mj_times: list[float] = []
     try:
-        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120) as http:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120,
+                          headers={"accept-encoding": "gzip"}) as http:  # as a browser: gzip
             t0 = time.perf_counter()
             first = http.post("/api/simulations", json=SCENARIO)
             first_s = time.perf_counter() - t0
@@ -97,30 +141,50 @@ def end_to_end(requests: int, workers: int, out) -> None:
             while warmer.state == "warming":
                 time.sleep(0.05)
             warm_s = time.perf_counter() - t_start
-            http.post("/api/simulations", json=SCENARIO)  # each worker loads the loop once
-            http.post("/api/simulations", json=SCENARIO)
-            times, sizes, engines = [], set(), set()
-            for _ in range(requests):
-                t0 = time.perf_counter()
-                r = http.post("/api/simulations", json=SCENARIO)
-                times.append(time.perf_counter() - t0)
-                sizes.add(len(r.content))
-                engines.add(r.json()["engine"])
+            for _ in range(2 * workers):  # each worker loads the loop once
+                http.post("/api/simulations", json=SCENARIO)
+            for _ in range(requests):  # interleaved, so that every kind sees the same load
+                for kind, url in kinds.items():
+                    t0 = time.perf_counter()
+                    r = http.post(url, json=SCENARIO)  # read and un-gzipped by httpx
+                    times[kind].append(time.perf_counter() - t0)
+                    sizes[kind].add((len(r.content), r.num_bytes_downloaded))
+                    engines.add(r.json()["engine"])
+                if mujoco_run is not None:
+                    t0 = time.perf_counter()
+                    mujoco_run()
+                    mj_times.append(time.perf_counter() - t0)
     finally:
         server.should_exit = True
         thread.join(30)
-    times.sort()
     out(f"Server start-up (lifespan: store, {workers} workers, warm-up started in the background): "
         f"{started:.2f} s. First request, during the warm-up: {first_s * 1e3:.0f} ms "
         f"(engine {first.json()['engine']}). Warm-up finished {warm_s:.1f} s after start "
         f"(state {warmer.state}, models {', '.join(sorted(warmer.ready_models))}).")
     out()
-    out(f"| POST /api/simulations, warm ({requests} requests) | median [ms] | p10 [ms] | p90 [ms] | "
-        f"response [KB] | engine |")
-    out("|---|---:|---:|---:|---:|---|")
-    p = lambda f: times[min(len(times) - 1, int(f * len(times)))]  # noqa: E731
-    out(f"| the programming exercise's task, 400 points | {statistics.median(times) * 1e3:.1f} | "
-        f"{p(0.1) * 1e3:.1f} | {p(0.9) * 1e3:.1f} | {max(sizes) / 1024:.0f} | {'/'.join(sorted(engines))} |")
+    out(f"| POST /api/simulations, warm ({requests} requests each, gzip) | median [ms] | p10 [ms] | p90 [ms] | "
+        f"response [KB] | gzipped [KB] | vs MuJoCo's loop (median) |")
+    out("|---|---:|---:|---:|---:|---:|---:|")
+    mj_median = statistics.median(mj_times) if mj_times else None
+    for kind, ts in times.items():
+        ts.sort()
+        p = lambda f: ts[min(len(ts) - 1, int(f * len(ts)))]  # noqa: E731
+        size, wire = max(sizes[kind])
+        ratio = f"{statistics.median(ts) / mj_median:.2f}" if mj_median else "-"
+        out(f"| {kind} | {statistics.median(ts) * 1e3:.1f} | {p(0.1) * 1e3:.1f} | {p(0.9) * 1e3:.1f} | "
+            f"{size / 1024:.0f} | {wire / 1024:.0f} | {ratio} |")
+    if mj_median:
+        mj_times.sort()
+        out(f"| MuJoCo's bare loop for the same run (bench/run.py (c)), between the requests | "
+            f"{mj_median * 1e3:.1f} | {mj_times[int(0.1 * len(mj_times))] * 1e3:.1f} | "
+            f"{mj_times[min(len(mj_times) - 1, int(0.9 * len(mj_times)))] * 1e3:.1f} | | | 1 |")
+    out()
+    if mj_median:
+        out(f"Whole warm request / MuJoCo's loop in this run: "
+            f"{statistics.median(times['whole answer (default)']) / mj_median:.2f} (goal: at most 0.5); "
+            f"engine {'/'.join(sorted(engines))}.")
+    else:
+        out(f"MuJoCo not installed (pip install mujoco): no ratio; engine {'/'.join(sorted(engines))}.")
 
 
 def main(argv: list[str] | None = None, out=print) -> list[str]:

@@ -18,8 +18,8 @@ forward-dynamics evaluations per tick). Measured in the same process:
 (e) our hybrid engine: the compiled plant, the control law called from
     Python every tick (what a student's controller gets, minus the sandbox).
 
-Plus: POST /api/simulations for the task through the real server
-(bench/api.py), sweep throughput for a 1 000-run gain x payload grid in one
+Plus: POST /api/simulations for the task through the real server, with
+its ratio to (c) timed between the requests (bench/api.py), sweep throughput for a 1 000-run gain x payload grid in one
 process and through the server's worker pool with 1 and 2 workers
 (bench/sweep.py), grading copies of the programming exercise's reference
 solution 2 at a time with the projection to a class of 200
