@@ -83,10 +83,11 @@ def test_runs_at_the_strongest_level_available():
 def test_worker_repeats_the_protocol_constants():
     # The worker may not import the project, so it keeps its own copy.
     tree = ast.parse((Path(protocol.__file__).parent / "_worker.py").read_text())
-    consts = {t.id: n.value.value for n in tree.body if isinstance(n, ast.Assign)
-              for t in n.targets if isinstance(t, ast.Name) and isinstance(n.value, ast.Constant)}
+    consts = {t.id: ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+              for t in n.targets if isinstance(t, ast.Name) and isinstance(n.value, (ast.Constant, ast.Tuple))}
     for name in ("REQ_HELLO", "REQ_CALL", "RESP_READY", "RESP_RESULT", "RESP_ERROR", "RESP_RESULTS", "OFF_REQ_SEQ",
-                 "OFF_RESP_SEQ", "OFF_BOOT", "OFF_CPU", "OFF_WCPU", "BOOT_MAGIC", "OFF_REQ", "MAX_NDIM"):
+                 "OFF_RESP_SEQ", "OFF_BOOT", "OFF_CPU", "OFF_WCPU", "BOOT_MAGIC", "OFF_REQ", "MAX_NDIM",
+                 "PRELOADABLE"):
         assert consts[name] == getattr(protocol, name), name
 
 

@@ -285,3 +285,56 @@ def test_grading_with_spares_and_batches_gives_the_reports_it_gave_without(exerc
             [(c.name, c.points, c.passed, c.message) for c in b.checks]
         scores.append(a.score)
     assert scores[0] == a.max_score > scores[1]
+
+
+def test_a_file_that_imports_lab_gets_a_spare_with_lab_loaded_and_the_same_answers():
+    """The student package is loaded before the file arrives only for a file that imports it; either way
+    the file sees the same module."""
+    from app.sandbox.runner import wanted_preload
+    from app.sandbox.spares import shared_pool
+
+    uses = "import numpy as np\nfrom lab import ThreeLinkArm\n\ndef n():\n    return float(ThreeLinkArm().n)\n"
+    assert wanted_preload(uses) == ("lab",)
+    assert wanted_preload("import numpy\nimport labrador\nfrom .lab import x\n") == ()
+    assert wanted_preload("def broken(:\n") == ()
+    runner = SandboxSessionRunner(FAST, spares=1)
+    runner.warm()
+    pool = shared_pool(FAST, None, 1, ("lab",))
+    _wait_ready(pool, 1)
+    spare = pool._ready[0]
+    r = runner.start(uses)
+    try:
+        assert r is spare and r.preload == ("lab",)
+        assert float(r.call("n")[()]) == 3.0
+    finally:
+        r.close()
+    cold = SandboxRunner(uses, FAST)  # no preload: the file's own import
+    try:
+        cold.start()
+        assert float(cold.call("n")[()]) == 3.0
+    finally:
+        cold.close()
+    with pytest.raises(Exception, match="cannot preload"):
+        SandboxRunner("", FAST, preload=("os",))
+
+
+def test_no_spare_is_used_once_confinement_no_longer_resolves(monkeypatch):
+    """Spares booted while bubblewrap worked are not handed out after it stopped working: the start fails
+    as it would without spares (the grader then answers GradingUnavailable and records nothing)."""
+    from app.sandbox import SandboxError
+    from app.sandbox import runner as runner_mod
+    from app.sandbox.spares import shared_pool
+
+    runner = SandboxSessionRunner(FAST, spares=1)
+    runner.warm()
+    pool = shared_pool(FAST, None, 1, ())
+    _wait_ready(pool, 1)
+
+    def gone(level):
+        raise SandboxError("bwrap is not on PATH")
+
+    monkeypatch.setattr(runner_mod, "resolve_level", gone)
+    taken = pool.taken
+    with pytest.raises(SandboxError, match="bwrap is not on PATH"):
+        runner.start("def f():\n    return 1.0\n")
+    assert pool.taken == taken

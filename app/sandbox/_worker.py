@@ -19,7 +19,7 @@ Start-up, in order, before the first student byte is executed:
    (numpy, pydantic) and the directory holding the student package ``lab``
    (``app/arms``), and make ``import app...`` fail with a plain message;
 4. load the seccomp filter handed over on a descriptor, if any;
-5. announce BOOT_MAGIC, wait for HELLO (the source), execute it as module
+5. import numpy (and the ``--preload`` modules), announce BOOT_MAGIC, wait for HELLO (the source), execute it as module
    ``submission`` (file name ``submission.py``).
 
 Then it answers CALL frames until it is killed. See app/sandbox/protocol.py
@@ -47,6 +47,9 @@ BOOT_MAGIC = 0x5AFEB007
 OFF_REQ = 4096
 MAX_NDIM = 4
 SUBMISSION_FILE = "submission.py"
+#: Modules a worker may load before its submission arrives (``--preload``): the student package, whose
+#: import (pydantic) costs about as much as numpy's. A spare worker waits with them loaded.
+PRELOADABLE = ("lab",)
 
 PR_SET_PDEATHSIG = 1
 PR_SET_SECCOMP = 22
@@ -187,6 +190,13 @@ def main():
     import types
 
     import numpy as np
+
+    for name in opts.get("preload", "").split(","):
+        if name in PRELOADABLE:
+            try:
+                __import__(name)
+            except Exception:  # the submission's own import reports it, in its words
+                pass
 
     mv = memoryview(mm)
     req_seq = mv[OFF_REQ_SEQ:OFF_REQ_SEQ + 4].cast("I")

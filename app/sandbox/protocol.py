@@ -90,6 +90,9 @@ OFF_REQ = 4096
 
 #: Largest number of dimensions of an argument or a result.
 MAX_NDIM = 4
+#: Modules a worker may be asked to import before its submission arrives (the worker repeats this).
+PRELOADABLE = ("lab",)
+
 #: Most functions in one batched CALL.
 MAX_BATCH = 16
 #: Largest JSON body the trusted side accepts from the worker.

@@ -58,7 +58,7 @@ from app.sandbox.errors import (BadReturnValue, MissingFunction, SandboxError, S
                                 SubmissionError, SubmissionTimeout)
 from app.sandbox.limits import Limits
 from app.settings import SandboxSettings
-from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_BATCH, MAX_JSON_BYTES, MAX_NDIM, OFF_BOOT, OFF_CPU, OFF_REQ,
+from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_BATCH, MAX_JSON_BYTES, MAX_NDIM, PRELOADABLE, OFF_BOOT, OFF_CPU, OFF_REQ,
                                   OFF_REQ_SEQ, OFF_RESP_SEQ, OFF_WCPU, REQ_CALL, REQ_HELLO, RESP_ERROR,
                                   RESP_READY, RESP_RESULT, RESP_RESULTS, align8, area_sizes)
 
@@ -149,7 +149,7 @@ class SandboxRunner:
     """
 
     def __init__(self, source: str, limits: Limits | None = None, *, level: str | None = None,
-                 pin: bool = True):
+                 pin: bool = True, preload: Sequence[str] = ()):
         if not isinstance(source, str):
             raise TypeError(f"source must be a str, got {type(source).__name__}")
         self.limits = limits if limits is not None else Limits()
@@ -161,6 +161,10 @@ class SandboxRunner:
             # The shared-memory channel relies on x86-64's in-order store visibility.
             raise SandboxError(f"the sandbox channel supports x86-64 only, not {platform.machine()}")
         self.source = source
+        bad = [m for m in preload if m not in PRELOADABLE]
+        if bad:
+            raise SandboxError(f"cannot preload {bad}; allowed: {', '.join(PRELOADABLE)}")
+        self.preload = tuple(preload)
         self._level_req = level
         self._probe_level: str | None = None  # set by the level probe, which must not recurse
         self.level: str | None = None
@@ -239,9 +243,10 @@ class SandboxRunner:
             self.level = self._probe_level or resolve_level(self._level_req)
             ch = _Channel(self.limits)
             try:
-                self._sp = spawn(self.level, self.limits, channel=ch.child_fds, out_w=ch.out_w,
-                                 options={"shm-size": str(ch.size), "resp-off": str(ch.off_resp),
-                                          "resp-cap": str(ch.resp_cap)})
+                options = {"shm-size": str(ch.size), "resp-off": str(ch.off_resp), "resp-cap": str(ch.resp_cap)}
+                if self.preload:
+                    options["preload"] = ",".join(self.preload)
+                self._sp = spawn(self.level, self.limits, channel=ch.child_fds, out_w=ch.out_w, options=options)
             except BaseException:
                 ch.close()
                 raise
@@ -915,12 +920,16 @@ class SandboxSessionRunner:
         if timeout is not None:
             limits = limits.model_copy(update={"startup_timeout_s": min(float(timeout), 600.0)})
         r = None
+        preload = wanted_preload(source)
         if self.spares > 0:
             from app.sandbox.spares import shared_pool  # (spares imports this module)
 
-            r = shared_pool(self.limits, self.level, self.spares).take(source, limits)
+            # A spare is used only at the level confinement resolves to now: when the sandbox has become
+            # unavailable (bubblewrap removed), nothing is graded, as without spares.
+            level = resolve_level(self.level)
+            r = shared_pool(self.limits, self.level, self.spares, preload).take(source, limits, level)
         if r is None:
-            r = SandboxRunner(source, limits, level=self.level)
+            r = SandboxRunner(source, limits, level=self.level, preload=preload)
         try:
             r.start()
         except BaseException:
@@ -933,7 +942,26 @@ class SandboxSessionRunner:
         if self.spares > 0:
             from app.sandbox.spares import shared_pool
 
-            shared_pool(self.limits, self.level, self.spares).warm()
+            for preload in ((), PRELOADABLE):
+                shared_pool(self.limits, self.level, self.spares, preload).warm()
+
+
+def wanted_preload(source: str) -> tuple[str, ...]:
+    """The :data:`~app.sandbox.protocol.PRELOADABLE` modules ``source`` imports (a hint for speed only: a
+    worker that has them loaded is used for it; what it imports is still up to the file)."""
+    import ast
+
+    try:
+        tree = ast.parse(source)
+    except (SyntaxError, ValueError, RecursionError, MemoryError):
+        return ()
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name.partition(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names.add(node.module.partition(".")[0])
+    return tuple(m for m in PRELOADABLE if m in names)
 
 
 # ---------------------------------------------------------------------------

@@ -21,7 +21,6 @@ from __future__ import annotations
 import collections
 import os
 import threading
-from typing import Callable
 
 from app.sandbox.errors import SandboxError
 from app.sandbox.limits import Limits
@@ -42,17 +41,19 @@ class SparePool:
         Confinement level (``None``: the strongest available).
     size
         Spares kept ready (0 disables the pool: ``take`` always answers None).
+    preload
+        Modules each spare imports before it waits (``app.sandbox.protocol.PRELOADABLE``).
     """
 
     #: After a failed start, wait this long before the next [s] (the sandbox may be unavailable).
     RETRY_S = 5.0
 
     def __init__(self, limits: Limits | None = None, level: str | None = None, size: int = 2,
-                 make: Callable[[Limits, str | None], SandboxRunner] | None = None):
+                 preload: tuple[str, ...] = ()):
         self.limits = limits if limits is not None else Limits()
         self.level = level
         self.size = max(0, int(size))
-        self._make = make or (lambda lim, lvl: SandboxRunner("", lim, level=lvl))
+        self.preload = tuple(preload)
         self._ready: collections.deque[SandboxRunner] = collections.deque()
         self._cond = threading.Condition()
         self._closed = False
@@ -60,9 +61,9 @@ class SparePool:
         self.started = 0  # spares booted (for tests and benchmarks)
         self.taken = 0    # spares handed out
 
-    def take(self, source: str, limits: Limits | None = None) -> SandboxRunner | None:
+    def take(self, source: str, limits: Limits | None = None, level: str | None = None) -> SandboxRunner | None:
         """A booted worker given ``source`` (not yet executed: call ``start()``), or None when no live
-        spare is ready; either way the pool starts a replacement."""
+        spare (at confinement ``level``, if given) is ready; either way the pool starts a replacement."""
         if self.size == 0:
             return None
         self._ensure_thread()
@@ -73,7 +74,7 @@ class SparePool:
                     return None
                 r = self._ready.popleft()
                 self._cond.notify()
-            if r.booted:  # not killed while it waited
+            if r.booted and (level is None or r.level == level):  # alive, and confined as required now
                 r.attach(source, limits)
                 self.taken += 1
                 return r
@@ -106,7 +107,7 @@ class SparePool:
                     self._cond.wait()
                 if self._closed:
                     return
-            r = self._make(self.limits, self.level)
+            r = SandboxRunner("", self.limits, level=self.level, preload=self.preload)
             try:
                 r.boot()
             except (SandboxError, OSError):
@@ -127,14 +128,15 @@ _pools_lock = threading.Lock()
 _inherited: list[SparePool] = []  # pools of the parent of a forked process: never touched here
 
 
-def shared_pool(limits: Limits | None = None, level: str | None = None, size: int = 2) -> SparePool:
-    """This process's pool for (``limits``, ``level``), made on first use."""
+def shared_pool(limits: Limits | None = None, level: str | None = None, size: int = 2,
+                preload: tuple[str, ...] = ()) -> SparePool:
+    """This process's pool for (``limits``, ``level``, ``preload``), made on first use."""
     lim = limits if limits is not None else Limits()
-    key = (lim.model_dump_json(), level, int(size))
+    key = (lim.model_dump_json(), level, int(size), tuple(preload))
     with _pools_lock:
         pool = _pools.get(key)
         if pool is None:
-            pool = _pools[key] = SparePool(lim, level, size)
+            pool = _pools[key] = SparePool(lim, level, size, preload)
         return pool
 
 
