@@ -23,7 +23,9 @@ Design
   only with ``LAB_GRADER_RUNNER=unconfined`` and
   ``LAB_ALLOW_UNCONFINED_GRADING=true``). When the sandbox cannot run,
   grading fails closed (:class:`~app.grading.runner.GradingUnavailable`).
-  Every check gets a fresh process; checks run two at a time.
+  Every simulating check starts from a freshly loaded file in a process of its own (the process
+  that loaded the file then also runs the checks that only evaluate functions); two groups of
+  checks run at a time.
 * **Check types** (:mod:`app.grading.checks`), all trusted code:
   ``alpha_beta_model`` (alpha, beta vs M and V + G + F at sampled states of
   the valid domain, feedback naming the wrong or missing term),
