@@ -354,39 +354,53 @@ def main():
                     "function": name, "message": "%s() returned a value that is not an array of numbers: %s"
                     % (name, str(exc)[:500])}
 
+    pack_d = struct.Struct("<d").pack
+    pad_dims = [(0,) * (MAX_NDIM - k) for k in range(MAX_NDIM + 1)]
+
     def call_batch(names, args):
         """RESULTS frame for several functions called with the same arguments, in order (or the
         ERROR frame of the first that fails, naming it): header (count = number of results) |
         per result: ndim u32 and MAX_NDIM dims u32 | pad to 8 | the float64 data one after another."""
-        arrays = []
+        desc = []
+        data = []
+        total = 0
+        get = module.__dict__.get
         for n in names:
-            fn = module.__dict__.get(n)
+            fn = get(n)
             if not callable(fn):
                 err = missing(n)
             else:
                 try:
-                    err = as_answer(n, fn(*args))
+                    res = fn(*args)
+                    if type(res) is float:  # the common answer of a one-joint law: no array at all
+                        desc.append(0)
+                        desc.extend(pad_dims[0])
+                        data.append(pack_d(res))
+                        total += 1
+                        continue
+                    err = as_answer(n, res)
                 except BaseException as exc:
                     err = describe(exc, "exception")
                     err["function"] = n
             if type(err) is dict:
                 body = json.dumps(err).encode("utf-8", "replace")
                 return pack_header(len(body), RESP_ERROR, 0, 0) + body
-            arrays.append(err)
-        if sum(a.size for a in arrays) > max_values:
+            nd = err.ndim
+            desc.append(nd)
+            desc.extend(err.shape)
+            desc.extend(pad_dims[nd])
+            data.append(err.tobytes())
+            total += err.size
+        if total > max_values:
             body = json.dumps({"kind": "bad_return", "type": "", "line": None, "traceback": "",
                                "function": names[-1], "message": "the answers hold more than %d numbers in all"
                                % max_values}).encode()
             return pack_header(len(body), RESP_ERROR, 0, 0) + body
-        desc = []
-        for a in arrays:
-            desc.append(a.ndim)
-            desc.extend(a.shape)
-            desc.extend([0] * (MAX_NDIM - a.ndim))
         head = struct.pack("<%dI" % len(desc), *desc)
-        head += b"\0" * (((8 + len(head) + 7) & ~7) - 8 - len(head))
-        payload = head + b"".join(a.tobytes() for a in arrays)
-        return pack_header(len(payload), RESP_RESULTS, len(arrays), 0) + payload
+        if len(head) & 7:
+            head += b"\0" * (8 - (len(head) & 7))  # (the header is 8 bytes: the data starts 8-aligned)
+        payload = head + b"".join(data)
+        return pack_header(len(payload), RESP_RESULTS, len(names), 0) + payload
 
     # ---- CALL loop ------------------------------------------------------
     layouts = {}
