@@ -200,7 +200,7 @@ def controller_command(controller: Controller, tk: float, qm: np.ndarray, qdm: n
         return None, f"controller failed at t = {tk:.6g} s: {exc}"
     except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
         return None, f"controller failed at t = {tk:.6g} s: {type(exc).__name__}: {exc}"
-    if cmd.shape != (n,) or not np.all(np.isfinite(cmd)):
+    if cmd.shape != (n,) or not np.isfinite(cmd).all():
         return None, (f"controller returned {cmd.tolist() if cmd.size <= 12 else cmd.shape} at t = {tk:.6g} s; "
                       f"expected {n} finite torques")
     return cmd, ""
