@@ -58,9 +58,9 @@ from app.sandbox.errors import (BadReturnValue, MissingFunction, SandboxError, S
                                 SubmissionError, SubmissionTimeout)
 from app.sandbox.limits import Limits
 from app.settings import SandboxSettings
-from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_BATCH, MAX_JSON_BYTES, MAX_NDIM, PRELOADABLE, OFF_BOOT, OFF_CPU, OFF_REQ,
-                                  OFF_REQ_SEQ, OFF_RESP_SEQ, OFF_WCPU, REQ_CALL, REQ_HELLO, RESP_ERROR,
-                                  RESP_READY, RESP_RESULT, RESP_RESULTS, align8, area_sizes)
+from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_BATCH, MAX_JSON_BYTES, MAX_NDIM, OFF_BOOT, OFF_CPU,
+                                  OFF_REQ, OFF_REQ_SEQ, OFF_RESP_SEQ, OFF_WCPU, PRELOADABLE, REQ_CALL, REQ_HELLO,
+                                  RESP_ERROR, RESP_READY, RESP_RESULT, RESP_RESULTS, align8, area_sizes)
 
 __all__ = ["SandboxRunner", "SandboxSessionRunner", "Availability", "availability", "probe", "confinement_report",
            "detect_level"]
@@ -706,11 +706,10 @@ class SandboxRunner:
         return obj
 
     def _error(self, buf: bytes, name: str | list[str] | None) -> SubmissionError:
+        obj = self._json(buf, ",".join(name) if isinstance(name, list) else name)
         if isinstance(name, list):  # a batch: the worker names the function that failed (untrusted)
-            obj = self._json(buf, ",".join(name))
             fn = obj.get("function")
             name = fn if isinstance(fn, str) and fn in name else name[0]
-        obj = self._json(buf, name)
         kind = _text(obj.get("kind"), 20)
         etype = _text(obj.get("type"), 100)
         msg = _text(obj.get("message"), 2000)
@@ -920,16 +919,15 @@ class SandboxSessionRunner:
         if timeout is not None:
             limits = limits.model_copy(update={"startup_timeout_s": min(float(timeout), 600.0)})
         r = None
-        preload = wanted_preload(source)
         if self.spares > 0:
             from app.sandbox.spares import shared_pool  # (spares imports this module)
 
             # A spare is used only at the level confinement resolves to now: when the sandbox has become
             # unavailable (bubblewrap removed), nothing is graded, as without spares.
             level = resolve_level(self.level)
-            r = shared_pool(self.limits, self.level, self.spares, preload).take(source, limits, level)
-        if r is None:
-            r = SandboxRunner(source, limits, level=self.level, preload=preload)
+            r = shared_pool(self.limits, self.level, self.spares, wanted_preload(source)).take(source, limits, level)
+        if r is None:  # a worker of its own, started now (preloading would gain nothing)
+            r = SandboxRunner(source, limits, level=self.level)
         try:
             r.start()
         except BaseException:
