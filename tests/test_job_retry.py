@@ -20,7 +20,7 @@ from app.jobs import JobSpec, LocalJobExecutor, LocalProcessPool
 from app.store import Store
 from app.store.models import JobItemRow, JobRow
 from test_api_support import (ROOT, clean_env, client_for, fresh_schema, postgres_url_or_skip, settings_for,
-                              wait_status)
+                              wait_status, wait_until)
 
 EX = "exercise_10_10"
 
@@ -197,6 +197,9 @@ def test_cli_jobs_list_show_retry_resume_and_exit_statuses(tmp_path):
     assert "b.py (s2)" in r.stdout and "cannot convert" in r.stdout and "failed" in r.stdout
     r = _cli(tmp_path, "show", stalled)
     assert "local:dead:2:y" in r.stdout and "expired" in r.stdout and "1 stalled" in r.stdout
+    # Until the resume below, the dead owner's lease is live again: any runner sweeps every expired lease
+    # of its backend, so the retry runs would otherwise take the stalled item over (rightly), racing it.
+    assert store.renew_leases("local:dead:2:y", [(stalled, 0)], 3600.0) == 1
 
     for cmd in ("show", "retry", "resume"):
         r = _cli(tmp_path, cmd, "no-such-job")
@@ -211,6 +214,9 @@ def test_cli_jobs_list_show_retry_resume_and_exit_statuses(tmp_path):
     r = _cli(tmp_path, "retry", job_id)
     assert r.returncode == 2 and "nothing to retry" in r.stderr
 
+    assert store.item(stalled, 0).attempts == 1  # untouched by the retry runs
+    assert store.renew_leases("local:dead:2:y", [(stalled, 0)], 0.001) == 1
+    wait_until(lambda: store.item(stalled, 0).lease_expires < time.time(), timeout=10, what="the lease expiring")
     r = _cli(tmp_path, "resume", "--database", f"sqlite:///{tmp_path}/lab.db", stalled)
     assert r.returncode == 0, r.stderr[-2000:]
     rec = store.get_job(stalled)
