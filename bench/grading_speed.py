@@ -73,6 +73,19 @@ class Server:
             time.sleep(0.01)
         self.url = f"http://127.0.0.1:{self.server.servers[0].sockets[0].getsockname()[1]}"
         self.tokens = self._students(students)
+        self.fast_path = self._wait_for_fast_path()
+
+    def _wait_for_fast_path(self, limit_s: float = 900.0) -> dict:
+        """Wait until the compiled loops are warm (a server that has been up for a while): on a fresh
+        machine the first start compiles them, a minute or more, and grading meanwhile runs the plain loop."""
+        import httpx
+
+        end = time.monotonic() + limit_s
+        while True:
+            fast = httpx.get(self.url + "/api/health", timeout=30).json().get("fast_path") or {}
+            if fast.get("state") in ("ready", "unavailable") or time.monotonic() > end:
+                return fast
+            time.sleep(1.0)
 
     def _students(self, n: int) -> list[str]:
         import httpx
@@ -190,6 +203,8 @@ def main(argv: list[str] | None = None, out=print) -> list[str]:
 
     srv = Server(max(args.students, 4))
     try:
+        emit(f"Compiled loops: {srv.fast_path.get('state')} ({len(srv.fast_path.get('models', []))} models, "
+             f"warm-up {srv.fast_path.get('seconds') or 0:.0f} s).")
         time.sleep(2.0)  # let the spare workers boot, as on a server that has been up for a while
         if "latency" not in args.skip:
             latency(srv, args.repeat, emit)

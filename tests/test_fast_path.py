@@ -273,6 +273,7 @@ def test_server_runs_plain_until_the_warm_up_has_finished(tmp_path, monkeypatch)
         warmer = c.app.state.services.warmer
         plain = c.post("/api/simulations", json=exercise(duration=0.3)).json()
         assert warmer.state == "warming" and not warmer.ready_models
+        assert c.get("/api/health").json()["fast_path"] == {"state": "warming", "models": [], "seconds": None}
         assert plain["status"] == "ok" and plain["engine"] == "plain"
         # asked for explicitly, the compiled loop runs anyway (loaded from numba's cache in the worker)
         fast = c.post("/api/simulations", json=exercise(duration=0.3, engine="fast")).json()
@@ -282,6 +283,21 @@ def test_server_runs_plain_until_the_warm_up_has_finished(tmp_path, monkeypatch)
         assert r.status_code == 422 and "engine" in r.text
         proc = warmer._proc
     assert warmer.state == "unavailable" and (proc is None or proc.poll() is not None)  # child killed on stop
+
+
+def test_the_warm_up_covers_every_plant_the_grader_simulates():
+    """A graded exercise's plant with a compiled loop must be warmed at start: the grader's runs take the
+    hybrid loop only once its kernel is in numba's disk cache (left out, a fresh server grades on the plain
+    loop, several times slower)."""
+    from app.dynamics import get_model
+    from app.grading.exercise import list_exercises, load_exercise
+    from app.sim.fast.engine import WARM_UP_MODELS
+    from app.sim.fast.models import model_code
+
+    graded = {load_exercise(e).meta.model for e in list_exercises()}
+    compiled = {m for m in graded if model_code(get_model(m, {})) is not None}
+    assert compiled and compiled <= set(WARM_UP_MODELS), sorted(compiled - set(WARM_UP_MODELS))
+    assert WARM_UP_MODELS[:3] == ("one_link_arm", "two_link_arm", "three_link_arm")  # the playground's first
 
 
 def test_server_uses_the_compiled_loop_once_warm(tmp_path, monkeypatch):
@@ -298,6 +314,8 @@ def test_server_uses_the_compiled_loop_once_warm(tmp_path, monkeypatch):
         while warmer.state == "warming" and time.monotonic() < deadline:
             time.sleep(0.1)
         assert warmer.state == "ready" and warmer.ready_models == {"three_link_arm"}
+        health = c.get("/api/health").json()["fast_path"]
+        assert health["state"] == "ready" and health["models"] == ["three_link_arm"] and health["seconds"] > 0
         fast = c.post("/api/simulations", json=exercise(duration=1.0)).json()
         plain = c.post("/api/simulations", json=exercise(duration=1.0, engine="plain")).json()
         assert fast["engine"] == "fast" and plain["engine"] == "plain"

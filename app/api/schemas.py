@@ -51,6 +51,14 @@ class GradingHealth(BaseModel):
     reason: str = Field(description="one sentence: what runs, or why nothing may")
 
 
+class FastPathHealth(BaseModel):
+    state: Literal["idle", "warming", "ready", "unavailable"] = Field(
+        description="the compiled loops: warming (compiling or loading them in the background; simulations and "
+                    "gradings run on the plain loop meanwhile, slower but equal to 1e-12), ready, or unavailable")
+    models: list[str] = Field(default_factory=list, description="models whose compiled loop is in use")
+    seconds: Optional[float] = Field(None, description="how long the warm-up took [s]")
+
+
 class SignInHealth(BaseModel):
     shared: bool = Field(description="the sign-in limits are counted in a Redis shared by every server process")
     available: bool = Field(description="that store answers (always true for memory://); while it does not, "
@@ -68,6 +76,7 @@ class Health(BaseModel):
     sign_in: Optional[SignInHealth] = None
     workers: int = Field(description="simulation worker processes")
     jobs_active: int = Field(description="jobs queued or running in this server")
+    fast_path: Optional[FastPathHealth] = None
 
 
 class ModelItem(BaseModel):

@@ -223,8 +223,11 @@ class Services:
                 check_writable(self.store.engine, self.store.url)
             except StorageError as exc:
                 db.update(writable=False, reason=str(exc))
+        w = self.warmer
+        fast = ({"state": w.state, "models": sorted(w.ready_models), "seconds": w.seconds} if w is not None
+                else None)
         return {"status": "ok" if db["writable"] else "degraded", "version": _version(), "database": db,
-                "workers": self.settings.workers, "jobs_active": active}
+                "workers": self.settings.workers, "jobs_active": active, "fast_path": fast}
 
     # -- simulations -------------------------------------------------------------
     def _check_limits(self, scenario: Any, loc: tuple[Any, ...]) -> None:

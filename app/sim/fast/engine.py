@@ -300,8 +300,11 @@ def _controller_message(controller: Controller, code: int, tk: float, k: int, er
     return f"controller failed at t = {tk:.6g} s: the model estimate left its domain"
 
 
-#: Models warm_up() prepares by default: the arms and the block of the chapter's examples.
-WARM_UP_MODELS = ("three_link_arm", "two_link_arm", "one_link_arm", "mass_spring_block")
+#: Models warm_up() prepares by default: every model with a compiled loop, the playground's arms first. The
+#: exercises' plants belong here too: the grader simulates a student's law on them through the hybrid loop
+#: (compiled plant, sandboxed law), which a server can use only once the loop is in numba's disk cache; left
+#: out, a fresh server graded on the plain loop, 4x slower for Exercise 10.10.
+WARM_UP_MODELS = tuple(cls.name for cls in sorted(MODEL_CODES, key=MODEL_CODES.get))  # codes 0-2: the arms
 
 
 def warm_up(models: Iterable[str] | None = None, coulomb: bool = False) -> dict[str, float]:
