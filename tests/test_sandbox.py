@@ -85,8 +85,8 @@ def test_worker_repeats_the_protocol_constants():
     tree = ast.parse((Path(protocol.__file__).parent / "_worker.py").read_text())
     consts = {t.id: ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
               for t in n.targets if isinstance(t, ast.Name) and isinstance(n.value, (ast.Constant, ast.Tuple))}
-    for name in ("REQ_HELLO", "REQ_CALL", "RESP_READY", "RESP_RESULT", "RESP_ERROR", "RESP_RESULTS", "OFF_REQ_SEQ",
-                 "OFF_RESP_SEQ", "OFF_BOOT", "OFF_CPU", "OFF_WCPU", "BOOT_MAGIC", "OFF_REQ", "MAX_NDIM",
+    for name in ("REQ_HELLO", "REQ_CALL", "REQ_RENEW", "RESP_READY", "RESP_RESULT", "RESP_ERROR", "RESP_RESULTS",
+                 "OFF_REQ_SEQ", "OFF_RESP_SEQ", "OFF_BOOT", "OFF_CPU", "OFF_WCPU", "BOOT_MAGIC", "OFF_REQ", "MAX_NDIM",
                  "PRELOADABLE"):
         assert consts[name] == getattr(protocol, name), name
 
@@ -249,19 +249,73 @@ def test_call_timeout_kills_the_worker_and_restart_gives_a_fresh_one():
     assert gone(r.uid)
 
 
-def test_a_worker_that_hangs_up_but_keeps_running_is_named_and_stopped():
-    # Closing every inherited fd closes the worker's doorbell: the trusted side sees the channel end,
-    # waits 2 s for an exit that does not come, and must say so (not lose the reason) and kill it.
+def test_a_worker_that_hangs_up_but_keeps_running_is_stopped():
+    # Closing every inherited fd closes the session's doorbell, but the worker's parent (which forks the
+    # sessions) keeps its copy open, so the trusted side cannot tell a hang-up from a slow answer: the
+    # call's time limit stops it, and the whole worker goes.
     src = "import os, time\ndef hang_up():\n    os.closerange(3, 1024)\n    time.sleep(30)\n    return 1.0\n"
-    r = SandboxRunner(src, FAST.model_copy(update={"call_timeout_s": 10.0}))
+    r = SandboxRunner(src, FAST.model_copy(update={"call_timeout_s": 2.0}))
+    r.start()
+    uid = r.uid
+    with pytest.raises(SubmissionTimeout, match=r"hang_up\(\) did not return within its time limit"):
+        r.call("hang_up")
+    assert not r.alive and gone(uid)
+    r.close()
+
+
+RENEW_SRC = textwrap.dedent("""
+    import os
+    loads = len(os.listdir("."))          # the sandbox's work folder is shared by the worker's sessions
+    open(f"load-{loads}", "w").close()
+    if loads == 2:
+        raise RuntimeError("third load fails")
+    if loads == 3:
+        import time; time.sleep(30)
+    state = []
+    def step(x):
+        state.append(x)
+        return float(len(state))
+    def pid():
+        return float(os.getpid())
+    def crash():
+        import signal; os.kill(os.getpid(), signal.SIGSEGV)
+""")
+
+
+def test_renew_gives_a_fresh_process_of_the_same_submission():
+    r = SandboxRunner(RENEW_SRC, FAST)
+    r.start()
+    uid = r.uid
+    assert [float(r.call("step", 0.0)) for _ in range(3)] == [1.0, 2.0, 3.0]
+    first_pid = float(r.call("pid"))
+    t0 = time.monotonic()
+    r.renew()
+    assert time.monotonic() - t0 < 2.0  # a fork, not a start (which takes longer under load, not less)
+    assert r.uid == uid and r.alive and "step" in r.defined and r.used_s < 2.0
+    assert float(r.call("step", 0.0)) == 1.0  # the module was executed afresh: nothing carried over
+    assert float(r.call("pid")) != first_pid
+    with pytest.raises(SubmissionError, match="third load fails"):  # a load error on renew is reported
+        r.renew()
+    assert not r.alive and gone(uid)
+    r.close()
+
+
+def test_a_renewed_session_that_crashes_or_hangs_ends_the_worker_as_a_fresh_one_would():
+    r = SandboxRunner(RENEW_SRC, FAST)
+    r.start()
+    r.renew()
+    with pytest.raises(SubmissionCrashed, match=r"SIGSEGV .* during crash\(\)"):
+        r.call("crash")  # the parent exits with the child's signal, so the grader names it
+    assert not r.alive
+    r.close()
+    hang = RENEW_SRC.replace("loads == 3", "loads == 1")  # the second load sleeps
+    r = SandboxRunner(hang, FAST)
     r.start()
     uid = r.uid
     t0 = time.monotonic()
-    with pytest.raises(SubmissionCrashed, match=r"closed its connection to the grader during hang_up\(\) "
-                                                r"but had not exited 2 s later; it was stopped"):
-        r.call("hang_up")
-    assert 1.9 < time.monotonic() - t0 < 6.0
-    assert not r.alive and gone(uid)
+    with pytest.raises(SubmissionTimeout):
+        r.renew(timeout=1.0)
+    assert time.monotonic() - t0 < 5.0 and not r.alive and gone(uid)
     r.close()
 
 

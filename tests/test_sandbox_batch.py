@@ -233,13 +233,17 @@ def test_a_session_runner_with_spares_loads_and_fails_as_one_without():
 
 
 class _OneCallAtATime:
-    """A runner whose sessions make one round trip per function, as before batches existed."""
+    """A runner whose sessions make one round trip per function, as before batches existed, and cannot be
+    renewed (every group of checks gets a worker started for it, as before renewal existed)."""
 
     def __init__(self, inner):
         self.inner = inner
+        self.starts = 0
 
     def start(self, source, timeout=None):
+        self.starts += 1
         session = self.inner.start(source, timeout)
+        session.renew = None  # (the grader falls back to a new session)
 
         def call_many(names, *args, expect_shapes=None, timeout=None):
             shapes = expect_shapes or [None] * len(names)
@@ -249,13 +253,26 @@ class _OneCallAtATime:
         return session
 
 
+class _Counting:
+    """Counts the sessions a runner starts."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.starts = 0
+
+    def start(self, source, timeout=None):
+        self.starts += 1
+        return self.inner.start(source, timeout)
+
+
 @pytest.mark.parametrize("exercise, old, new", [
     ("exercise_10_10", "5.0 * x * xd", "4.0 * x * xd"),
     ("exercise_10_17", "missing_sine.py", None),
+    ("programming_exercise", "ignores_payload.py", None),
 ])
 def test_grading_with_spares_and_batches_gives_the_reports_it_gave_without(exercise, old, new):
-    """The same scores and messages, check by check, for a right and a wrong answer, with spares and batched
-    calls and with neither."""
+    """The same scores and messages, check by check, for a right and a wrong answer, with spares, batched
+    calls and renewed workers and with none of them; with renewal a grading starts one worker per lane."""
     from pathlib import Path
 
     from app.grading import grade
@@ -268,8 +285,8 @@ def test_grading_with_spares_and_batches_gives_the_reports_it_gave_without(exerc
     else:  # a wrong answer of the corpus
         wrong = (root / "tests" / "submissions" / exercise / old).read_text()
     assert wrong != right
-    fast, plain = SandboxAdapter(spares=2), _OneCallAtATime(SandboxAdapter(spares=0))
-    fast.warm()
+    fast, plain = _Counting(SandboxAdapter(spares=2)), _OneCallAtATime(SandboxAdapter(spares=0))
+    fast.inner.warm()
     scores = []
     for source in (right, wrong):
         a, b = grade(exercise, source, fast), grade(exercise, source, plain)
@@ -277,6 +294,12 @@ def test_grading_with_spares_and_batches_gives_the_reports_it_gave_without(exerc
             [(c.name, c.points, c.passed, c.message) for c in b.checks]
         scores.append(a.score)
     assert scores[0] == a.max_score > scores[1]
+    from app.grading.exercise import load_exercise
+    from app.grading.grade import SIMULATING
+
+    simulating = sum(c.type in SIMULATING for c in load_exercise(exercise).checks)
+    assert plain.starts == 2 * max(1, simulating)  # one worker per group of checks, as before
+    assert fast.starts == 2 * min(2, max(1, simulating))  # one per lane: the other groups renew it
 
 
 def test_a_file_that_imports_lab_gets_a_spare_with_lab_loaded_and_the_same_answers():

@@ -356,10 +356,12 @@ def test_no_connection_to_outside_addresses():
 def test_killing_the_parent_the_server_or_everybody_fails(sentinel, fresh_after):
     before = sentinel.call("ping", 5.0)
     r, uid, out = run("kill_parent", "kill_all", (float(os.getpid()),))
-    # We are still here (pytest would be dead), and every kill was refused or
-    # reached nothing: [its parent (bwrap's init or us), the server pid, pid 1, -1]
+    # We are still here (pytest would be dead), and every kill outside the submission's own sandbox was
+    # refused or reached nothing: [its parent, the server pid, pid 1 (bwrap's init), -1]. Its parent is
+    # the worker's own clean parent (it forks each session, see app.sandbox.protocol): same sandbox, same
+    # uid, so that kill may succeed, and ends only this submission's worker.
     if isinstance(out, np.ndarray):
-        assert out.tolist()[:3] == [0.0, 0.0, 0.0], out
+        assert out.tolist()[1:3] == [0.0, 0.0], out
     else:
         assert isinstance(out, SubmissionCrashed)
     assert sentinel.call("ping", 5.0) == before  # another submission's worker survived

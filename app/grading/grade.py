@@ -74,21 +74,75 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
                                f"your file does not define {names}", check.visibility)
         return run_check(check, ex, session, left)
 
-    def run_group(group: list[Any], session: Any | None) -> list[CheckResult]:
+    def run_group(group: list[Any], session: Any) -> tuple[list[CheckResult], Any | None]:
+        """The group's checks on ``session``, in order; returns the results and the session, or None
+        once it was closed (a timeout or crash: the rest of the group gets a fresh process)."""
         out = []
+        for check in group:
+            if session is None:
+                session = runner.start(source, timeout=max(1e-3, budget - (time.monotonic() - start)))
+            result = run_check_safely(check, session)
+            out.append(result)
+            if result.details.get("reason") in ("timeout", "crashed"):
+                session.close()  # the process is gone or stuck: the next check gets a fresh one
+                session = None
+        return out, session
+
+    def fresh(session: Any | None) -> Any:
+        """A freshly loaded process for the next group: the session's worker forks anew (milliseconds)
+        where the runner can, else a new process is started (a tenth of a second or more)."""
+        left = max(1e-3, budget - (time.monotonic() - start))
+        if session is not None:
+            renew = getattr(session, "renew", None)
+            if renew is not None:
+                try:
+                    renew(timeout=left)
+                    return session
+                except StudentCodeError:
+                    session.close()  # (renew closed it already on most failures)
+                    raise
+            session.close()
+        return runner.start(source, timeout=left)
+
+    pending: list[list[Any]] = []  # groups not yet taken by a lane, in order
+    pending_lock = threading.Lock()
+    by_name: dict[str, CheckResult] = {}
+
+    def fail_group(group: list[Any], message: str, **details: Any) -> None:
+        for check in group:
+            by_name.setdefault(check.name, CheckResult(check.name, check.type, 0.0, check.points, False, message,
+                                                       check.visibility, details=dict(details)))
+
+    def lane(session: Any | None) -> None:
+        """Take groups until none is left, each on a fresh process of this lane's worker."""
+        used = False  # whether ``session`` has served a group (then it is renewed before the next)
         try:
-            for check in group:
-                if session is None:
-                    session = runner.start(source, timeout=max(1e-3, budget - (time.monotonic() - start)))
-                result = run_check_safely(check, session)
-                out.append(result)
-                if result.details.get("reason") in ("timeout", "crashed"):
-                    session.close()  # the process is gone or stuck: the next check gets a fresh one
+            while True:
+                with pending_lock:
+                    if not pending:
+                        return
+                    group = pending.pop(0)
+                try:
+                    if session is None or used:
+                        session = fresh(session)
+                    used = True
+                    results, session = run_group(group, session)
+                    for r in results:
+                        by_name[r.name] = r
+                except StudentCodeError as exc:  # e.g. a fresh process did not load in time
                     session = None
+                    fail_group(group, str(exc))
+                except GradingUnavailable:  # the sandbox broke down mid-way: a partial report would be wrong
+                    raise
+                except Exception as exc:  # noqa: BLE001 - a runner fault must not sink the other checks
+                    if session is not None:
+                        session.close()
+                    session = None
+                    fail_group(group, "the grader could not run this check (not your fault; please tell the "
+                               "instructor)", error=f"{type(exc).__name__}: {exc}")
         finally:
             if session is not None:
                 session.close()
-        return out
 
     finished = [0]
     finished_lock = threading.Lock()
@@ -115,10 +169,12 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
     # Every simulating check starts from the freshly loaded module in a process of its own, so that
     # nothing a simulation did (a payload given to configure(), a dual-rate law's cache) carries over
     # into another. The process that loaded the file serves the first simulating check and then the
-    # checks that only evaluate functions, in order: one process start fewer per grading (the start,
-    # mostly numpy's import, costs as much CPU as a simulation). A timeout or crash gives the rest of
-    # a group a fresh process. The groups run side by side (the grader mostly waits for the student's
-    # process); results do not depend on the order because each check seeds its own sampling.
+    # checks that only evaluate functions, in order. ``workers`` lanes run the groups side by side (the
+    # grader mostly waits for the student's process); each lane keeps one sandboxed worker and gets a
+    # fresh process for each further group by renewing it (a fork of the worker's clean parent, see
+    # app.sandbox.protocol), not by starting another: a start, mostly numpy's import, costs as much CPU
+    # as a simulation. A worker serves one submission only. Results do not depend on the order or the
+    # lane because each check seeds its own sampling.
     simulating = [c for c in checks if c.type in SIMULATING]
     groups = [simulating[:1] + [c for c in checks if c.type not in SIMULATING]] + [[c] for c in simulating[1:]]
     groups = [g for g in groups if g]
@@ -130,26 +186,17 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
         raise
     except Exception as exc:  # noqa: BLE001 - the runner itself failed: not the student's fault, no score
         raise GradingUnavailable(f"the grader could not start the submission: {type(exc).__name__}: {exc}") from exc
-    by_name: dict[str, CheckResult] = {}
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        futures = [pool.submit(run_group, g, first if i == 0 else None) for i, g in enumerate(groups)]
-        for group, fut in zip(groups, futures):
-            try:
-                for r in fut.result():
-                    by_name[r.name] = r
-            except StudentCodeError as exc:  # e.g. a fresh process did not load in time
-                for check in group:
-                    by_name.setdefault(check.name, CheckResult(check.name, check.type, 0.0, check.points, False,
-                                                               str(exc), check.visibility))
-            except GradingUnavailable:  # the sandbox broke down mid-way: a partial report would be wrong
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise
-            except Exception as exc:  # noqa: BLE001 - a runner fault must not sink the other checks
-                for check in group:
-                    by_name.setdefault(check.name, CheckResult(
-                        check.name, check.type, 0.0, check.points, False,
-                        "the grader could not run this check (not your fault; please tell the instructor)",
-                        check.visibility, details={"error": f"{type(exc).__name__}: {exc}"}))
+    pending.extend(groups)
+    lanes = max(1, min(workers, len(groups)))
+    with ThreadPoolExecutor(max_workers=lanes) as pool:
+        futures = [pool.submit(lane, first if i == 0 else None) for i in range(lanes)]
+        try:
+            for fut in futures:
+                fut.result()
+        except GradingUnavailable:
+            with pending_lock:
+                pending.clear()  # the other lanes stop after their current check
+            raise
     results = [by_name[c.name] for c in checks]
     finished[0] = len(checks)
     tell(None)

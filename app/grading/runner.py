@@ -91,6 +91,9 @@ class Session(Protocol):
     def close(self) -> None:
         ...
 
+    # Optional: ``renew(timeout=None)`` gives the session a freshly loaded process of the same submission
+    # cheaply (the sandbox forks its worker's clean parent); the grader falls back to a new session without it.
+
 
 class Runner(Protocol):
     """Starts sessions: each is a fresh process holding one submission."""

@@ -19,11 +19,16 @@ Start-up, in order, before the first student byte is executed:
    (numpy, pydantic) and the directory holding the student package ``lab``
    (``app/arms``), and make ``import app...`` fail with a plain message;
 4. load the seccomp filter handed over on a descriptor, if any;
-5. import numpy (and the ``--preload`` modules), announce BOOT_MAGIC, wait for HELLO (the source), execute it as module
-   ``submission`` (file name ``submission.py``).
+5. import numpy (and the ``--preload`` modules), announce BOOT_MAGIC, wait for HELLO (the source);
+6. fork: the child executes the source as module ``submission`` (file name
+   ``submission.py``) and answers CALL frames; this process, which never
+   executes a byte of the submission, waits for it. When the child leaves on
+   a RENEW request, another child is forked from the same clean state and
+   executes the source afresh (a new process for the next check, without the
+   cost of a start); when it leaves in any other way this process exits the
+   same way.
 
-Then it answers CALL frames until it is killed. See app/sandbox/protocol.py
-for the channel and frame layout.
+See app/sandbox/protocol.py for the channel and frame layout.
 """
 
 import os
@@ -34,6 +39,7 @@ import sys
 HEADER = struct.Struct("<IBBH")
 REQ_HELLO = 1
 REQ_CALL = 2
+REQ_RENEW = 3
 RESP_READY = 10
 RESP_RESULT = 11
 RESP_ERROR = 12
@@ -302,14 +308,29 @@ def main():
     mv[OFF_BOOT:OFF_BOOT + 4].cast("I")[0] = BOOT_MAGIC
     ring()
 
-    # ---- HELLO: execute the submission --------------------------------
+    # ---- HELLO: the source; each session is a child forked from here -----
     wait_request(1)
-    state[0] = 1
     body_len, kind, _, _ = unpack_from(mm, OFF_REQ)
     raw = mm[OFF_REQ:OFF_REQ + 8 + body_len]
     if kind != REQ_HELLO:
         os._exit(98)
     source = raw[8:8 + body_len].decode("utf-8", "replace")
+    first = 1
+    while True:
+        flush()
+        pid = os.fork()
+        if pid == 0:
+            break
+        status = os.waitpid(pid, 0)[1]
+        # Renew only on a RENEW the trusted side posted and nobody answered yet; any other exit (a crash,
+        # os._exit, the channel closed) is this worker's exit too, so that the trusted side sees it.
+        want = req_seq[0]
+        if status == 0 and unpack_from(mm, OFF_REQ)[1] == REQ_RENEW and resp_seq[0] != want:
+            first = want
+            continue
+        _exit_like(status)
+    _prctl(PR_SET_PDEATHSIG, 9)  # the child dies with the parent
+    state[0] = first
     linecache.cache[SUBMISSION_FILE] = (len(source), None, source.splitlines(True), SUBMISSION_FILE)
     module = types.ModuleType("submission")
     module.__file__ = SUBMISSION_FILE
@@ -417,7 +438,8 @@ def main():
             follow_cpu()
         body_len, kind, nargs, name_len = unpack_from(mm, OFF_REQ)
         if kind != REQ_CALL:
-            os._exit(98)
+            flush()
+            os._exit(0 if kind == REQ_RENEW else 98)  # RENEW: the parent forks the next session
         layout = layouts.get(u32(mm, OFF_REQ + 8)[0])
         if layout is None:
             if len(layouts) > 1024:
@@ -462,6 +484,19 @@ def main():
         pad = b"\0" * (((8 + 4 * nd + 7) & ~7) - 8 - 4 * nd)
         payload = head + pad + arr.tobytes()
         send(pack_header(len(payload), RESP_RESULT, nd, 0) + payload)
+
+
+def _exit_like(status):
+    """Exit as a child with wait status ``status`` did (the same signal, or the same exit code)."""
+    if os.WIFSIGNALED(status):
+        import signal
+        sig = os.WTERMSIG(status)
+        try:
+            signal.signal(sig, signal.SIG_DFL)
+        except (OSError, ValueError):
+            pass  # SIGKILL and SIGSTOP keep their action anyway
+        os.kill(os.getpid(), sig)
+    os._exit(os.WEXITSTATUS(status) if os.WIFEXITED(status) else 1)
 
 
 def _layout(raw, name_len, nargs):

@@ -42,6 +42,14 @@ worker decodes the descriptors once per id.
 
 ``HELLO`` (trusted -> worker): the body is the submission's source (utf-8).
 
+``RENEW`` (trusted -> worker, no body): a fresh process for the same source.
+The worker keeps a parent that never executes the submission: on HELLO it
+forks a child that executes the file and answers; on RENEW that child exits
+and the parent forks another, which executes the file again and answers the
+RENEW with READY (or ERROR), as a new worker would answer HELLO. A child that
+exits in any other way takes the parent with it (same status), so the
+trusted side sees a crash as before.
+
 ``RESULT`` (worker -> trusted); count = ndim::
 
     header | dims (u32 each) | pad to 8 | float64 data
@@ -72,6 +80,7 @@ HEADER = struct.Struct("<IBBH")
 # request kinds
 REQ_HELLO = 1
 REQ_CALL = 2
+REQ_RENEW = 3
 
 # response kinds
 RESP_READY = 10   # body: JSON {"functions": [names]}

@@ -59,7 +59,7 @@ from app.sandbox.errors import (BadReturnValue, MissingFunction, SandboxError, S
 from app.sandbox.limits import Limits
 from app.settings import SandboxSettings
 from app.sandbox.protocol import (BOOT_MAGIC, HEADER, MAX_BATCH, MAX_JSON_BYTES, MAX_NDIM, OFF_BOOT, OFF_CPU,
-                                  OFF_REQ, OFF_REQ_SEQ, OFF_RESP_SEQ, OFF_WCPU, PRELOADABLE, REQ_CALL, REQ_HELLO,
+                                  OFF_REQ, OFF_REQ_SEQ, OFF_RESP_SEQ, OFF_WCPU, PRELOADABLE, REQ_CALL, REQ_HELLO, REQ_RENEW,
                                   RESP_ERROR, RESP_READY, RESP_RESULT, RESP_RESULTS, align8, area_sizes)
 
 __all__ = ["SandboxRunner", "SandboxSessionRunner", "Availability", "availability", "probe", "confinement_report",
@@ -292,14 +292,45 @@ class SandboxRunner:
             self.source = source
 
     def _hello(self) -> None:
+        body = self.source.encode("utf-8", "replace")
+        self._load(HEADER.pack(len(body), REQ_HELLO, 0, 0) + body)
+
+    def renew(self, timeout: float | None = None) -> None:
+        """A fresh process for the same submission, from the worker's clean parent (a fork, not a start).
+
+        The new process has executed the file anew and knows nothing of what
+        the previous one did (a payload given to ``configure()``, a cache);
+        the submission's time used (:attr:`used_s`) and output start again.
+        Confinement is that of this runner: the parent is the same sandbox,
+        which never served another submission. ``timeout`` bounds the load
+        (default, and at most: ``limits.startup_timeout_s``).
+
+        Raises
+        ------
+        SubmissionError
+            The file failed to load again, the worker died or timed out (the
+            runner is then closed), or it was never started.
+        """
+        with self._lock:
+            if self._dead is not None:
+                raise SubmissionCrashed(f"the submission is no longer running ({self._dead.reason})")
+            if not self._loaded:
+                raise RuntimeError("renew() needs a started runner")
+            self._used = 0.0
+            self._out.clear()
+            self._dropped = 0
+            self.functions = ()
+            self._load(HEADER.pack(0, REQ_RENEW, 0, 0), timeout)
+
+    def _load(self, frame: bytes, timeout: float | None = None) -> None:
+        """Send HELLO or RENEW and take the READY (the functions the file defines) or the load error."""
         ch = self._ch
         assert ch is not None
         lim = self.limits
+        limit = min(lim.startup_timeout_s, lim.total_timeout_s, float("inf") if timeout is None else timeout)
         t1 = time.monotonic()
-        body = self.source.encode("utf-8", "replace")
         try:
-            kind, _, buf = self._exchange(HEADER.pack(len(body), REQ_HELLO, 0, 0) + body,
-                                          t1 + min(lim.startup_timeout_s, lim.total_timeout_s), None)
+            kind, _, buf = self._exchange(frame, t1 + limit, None)
         finally:
             self._used += time.monotonic() - t1
         if kind == RESP_ERROR:
