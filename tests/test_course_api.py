@@ -21,7 +21,7 @@ import pytest
 import sqlalchemy
 from fastapi.testclient import TestClient
 
-import app.course.service as service_mod
+import app.course.catalog as catalog_mod
 from app.grading import Report, load_exercise
 from app.grading.report import CheckResult
 from app.store.course_models import (ApiTokenRow, AssignmentRow, CourseJobRow, SessionRow, StudentRow,
@@ -88,10 +88,10 @@ class Course:
         self.svc = client.app.state.course
         self.clock = Clock(T0)
         self.svc.clock = self.clock
-        self.svc.grader = fake_grader
-        self.svc.pair_limiter.clear()
-        self.svc.client_limiter.clear()
-        self.svc.id_delay.clear()
+        self.svc.gradings.grader = fake_grader
+        self.svc.sign_in.pair_limiter.clear()
+        self.svc.sign_in.client_limiter.clear()
+        self.svc.sign_in.id_delay.clear()
         self.token = (tmp / "instructor_token").read_text().strip()
         self.responses: list[str] = []  # every body a student or anonymous caller received
 
@@ -123,7 +123,7 @@ class Course:
 def course(app_client) -> Course:
     client, tmp = app_client
     svc = client.app.state.course
-    with svc._session.begin() as s:  # a clean course per test (the app is shared by the module)
+    with svc.context.session.begin() as s:  # a clean course per test (the app is shared by the module)
         for table in (SubmissionRow, SessionRow, ApiTokenRow, AssignmentRow, StudentRow, CourseJobRow):
             s.execute(sqlalchemy.delete(table))
     c = Course(client, tmp)
@@ -167,7 +167,7 @@ def test_roster_import_codes_hashed_and_update(course, roster):
     students = {s["student_id"]: s for s in inst.get("/api/instructor/roster").json()}
     assert students["s2"]["last_name"] == "Turing" and students["s2"]["first_name"] == "Alan"
     assert students["s1"]["last_name"] == "Lovelace" and "code" not in students["s1"]
-    with course.svc._session() as s:  # stored hashed, never in clear
+    with course.svc.context.session() as s:  # stored hashed, never in clear
         for row in s.scalars(sqlalchemy.select(StudentRow)):
             assert row.code_hash.startswith("scrypt$") and roster[row.student_id] not in row.code_hash
     # re-import: updated, codes kept (none returned); last/first columns accepted
@@ -208,7 +208,7 @@ def test_sign_in_session_cookie_and_logout(course, roster):
     assert c.get("/api/auth/me").json() == r.json()
     old = c.cookies.get("lab_session")
     # the session lives in the database, hashed
-    with course.svc._session() as s:
+    with course.svc.context.session() as s:
         ids = list(s.scalars(sqlalchemy.select(SessionRow.id)))
     assert old not in ids and len(ids) == 1
     # logout needs the CSRF token (cookie-authenticated, state-changing)
@@ -266,7 +266,8 @@ def test_sign_in_limits_cannot_be_turned_against_a_user(course, roster):
     delay. So an attacker who fails five times for s1 locks out only themselves; s1 signs in from their own
     address after at most a short wait, and the instructor is never locked out by someone else."""
     now = [1000.0]
-    course.svc.id_delay.clock = course.svc.pair_limiter.clock = course.svc.client_limiter.clock = lambda: now[0]
+    limits = course.svc.sign_in
+    limits.id_delay.clock = limits.pair_limiter.clock = limits.client_limiter.clock = lambda: now[0]
     attacker, student = course.client(), TestClient(course.app, client=("127.0.0.2", 40000))
     limit = course.svc.settings.login_max_failures
     for _ in range(limit):
@@ -428,7 +429,7 @@ def test_best_versus_last(course, roster):
 
 
 def test_after_due_date_checks_become_visible(course, roster, monkeypatch):
-    real = service_mod.load_exercise
+    real = catalog_mod.load_exercise
 
     def load(eid, root=None):
         ex = real(eid, root)
@@ -437,7 +438,7 @@ def test_after_due_date_checks_become_visible(course, roster, monkeypatch):
                          for c in ex.checks]
         return ex
 
-    monkeypatch.setattr(service_mod, "load_exercise", load)
+    monkeypatch.setattr(catalog_mod, "load_exercise", load)
     a = _assignment(course, exercises=[EX])
     due = _due(a)
     s1 = course.student("s1", roster["s1"])

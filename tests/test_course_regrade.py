@@ -2,7 +2,7 @@
 
 Two students submit exercise 10.10; then the instructor changes its checks.toml (one check is
 worth more points, another gets a tolerance the submissions cannot meet) and regrades. What
-app/course/service.py promises (``regrade`` and ``_record_job``): every stored submission is
+app/course/batch_jobs.py promises (``regrade`` and ``_record_job``): every stored submission is
 graded again by the *current* checks and its row is rewritten in place -- same id, same source
 and submission time, the new report, score and maximum, marked ``regraded`` -- never duplicated.
 

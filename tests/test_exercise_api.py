@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from app.course.render import render_statement
-from app.course.service import error_line
+from app.course.visibility import error_line
 from test_api_support import ROOT, client_for, settings_for
 
 EX = "exercise_10_10"
@@ -97,7 +97,7 @@ def test_server_answers_while_grading(client):
     the server answering other requests; no sleeps and no time budget: if the requests waited for
     the grading they would only return after the hold's 60 s safety timeout, with it over."""
     svc = client.app.state.course
-    real = svc.grader
+    real = svc.gradings.grader
     started, release = threading.Event(), threading.Event()
     out = {}
 
@@ -106,7 +106,7 @@ def test_server_answers_while_grading(client):
         out["released"] = release.wait(60)  # the grading stays in progress until the test says so
         return real(ex, source, ["gains are critically damped with stiffness 20"])
 
-    svc.grader = slow
+    svc.gradings.grader = slow
     try:
         t = threading.Thread(target=lambda: out.update(r=client.post(f"/api/exercises/{EX}/run",
                                                                      json={"source": "def gains():\n return 1, 2\n"})))
@@ -121,7 +121,7 @@ def test_server_answers_while_grading(client):
         assert out["r"].status_code == 200 and out["r"].json()["checks"][0]["passed"] is False
     finally:
         release.set()
-        svc.grader = real
+        svc.gradings.grader = real
 
 
 def test_submission_real_grader_recorded(client):

@@ -18,7 +18,9 @@ from typing import Any, Callable, Optional
 import pytest
 from fastapi.testclient import TestClient
 
-import app.course.service as service_mod
+import app.course.gradings as gradings_mod
+import app.course.visibility as visibility_mod
+from app.course.context import ANONYMOUS, Principal
 from app.course.queue import PRIOR_S, GradingQueue, QueueRefused, anonymous_threads_for
 from app.grading import Report, load_exercise
 from app.grading.report import CheckResult
@@ -251,19 +253,19 @@ class Lab:
     def __init__(self, client: TestClient, codes: dict[str, str], **overrides: Any):
         self.app = client.app
         self.svc = client.app.state.course
-        self._settings, self._grader, self._queue = self.svc.settings, self.svc.grader, self.svc.queue
+        self._settings, self._grader, self._queue = self.svc.settings, self.svc.gradings.grader, self.svc.gradings.queue
         self.svc.settings = self._settings.model_copy(update=overrides)
         self.stub = StubGrader()
-        self.svc.grader = self.stub
-        self.svc.queue = self.svc.grading_queue()
-        self.svc.queue.start()
+        self.svc.gradings.grader = self.stub
+        self.svc.gradings.queue = self.svc.gradings.new_queue()
+        self.svc.gradings.queue.start()
         self.codes = codes
         self._tokens: dict[str, str] = {}
 
     def close(self) -> None:
         self.stub.release_all()
-        self.svc.queue.shutdown()
-        self.svc.settings, self.svc.grader, self.svc.queue = self._settings, self._grader, self._queue
+        self.svc.gradings.queue.shutdown()
+        self.svc.settings, self.svc.gradings.grader, self.svc.gradings.queue = self._settings, self._grader, self._queue
 
     def anonymous(self, address: str) -> TestClient:
         return TestClient(self.app, raise_server_exceptions=False, client=(address, 40000))
@@ -318,7 +320,7 @@ def test_two_busy_anonymous_runs_do_not_delay_a_signed_in_submission(lab):
     t1, o1 = _in_thread(lambda: _run(lb.anonymous("192.0.2.1"), "anon1", "HOLD"))
     wait_until(lambda: lb.stub.started("anon1"), 30, "the first anonymous run started")
     t2, o2 = _in_thread(lambda: _run(lb.anonymous("192.0.2.2"), "anon2", "HOLD"))
-    wait_until(lambda: lb.svc.queue.stats()["waiting_anonymous"] == 1, 30, "the second anonymous run queued")
+    wait_until(lambda: lb.svc.gradings.queue.stats()["waiting_anonymous"] == 1, 30, "the second anonymous run queued")
     t3, o3 = _in_thread(lambda: _submit_http(lb.student("s1"), "sub"))
     t3.join(30)
     assert not t3.is_alive(), "the submission waited behind anonymous runs"
@@ -341,10 +343,11 @@ def test_one_thread_a_submission_waits_at_most_one_anonymous_grading(lab):
     r3 = _submit_http(lb.student("s1"), "sub", wait=False)
     assert r3.status_code == 202, r3.text
     assert r3.json()["position"] == 1  # ahead of the anonymous run that came first
-    assert lb.svc.grading(r2.json()["id"], service_mod.ANONYMOUS)["position"] == 2
+    assert lb.svc.gradings.grading(r2.json()["id"], ANONYMOUS)["position"] == 2
     lb.stub.release("anon1")
     t1.join(30)
-    wait_until(lambda: lb.svc.queue.stats()["running"] == 0 and lb.svc.queue.stats()["waiting_anonymous"] == 0,
+    queue = lb.svc.gradings.queue
+    wait_until(lambda: queue.stats()["running"] == 0 and queue.stats()["waiting_anonymous"] == 0,
                30, "the queue drained")
     assert lb.stub.order() == ["anon1", "sub", "anon2"]
 
@@ -377,12 +380,13 @@ def test_second_submit_of_a_student_in_flight_gets_429(lab):
     other = _submit_http(lb.student("s3"), "other", wait=False)
     assert other.status_code == 202  # another student is not affected
     lb.stub.release("first")
-    wait_until(lambda: lb.svc.grading(gid, _student("s2"))["state"] == "done", 30, "the first submission graded")
+    wait_until(lambda: lb.svc.gradings.grading(gid, _student("s2"))["state"] == "done", 30,
+               "the first submission graded")
     assert _submit_http(s1, "later").status_code == 201  # free again once the first has ended
 
 
 def _student(sid: str) -> Any:
-    return service_mod.Principal("student", sid)
+    return Principal("student", sid)
 
 
 def test_queue_bound_gives_503_and_the_anonymous_share_429(lab):
@@ -412,7 +416,7 @@ def test_position_estimate_and_status_while_waiting_then_the_result(lab):
     assert r.status_code == 202, r.text
     st = r.json()
     assert st["state"] == "queued" and st["position"] == 1 and st["queue_length"] == 1
-    expected = svc.queue.expected_s(EX, "submission", load_exercise(EX).meta.time_limit)
+    expected = svc.gradings.queue.expected_s(EX, "submission", load_exercise(EX).meta.time_limit)
     assert 0 < st["estimated_wait_s"] <= expected and st["estimated_left_s"] > st["estimated_wait_s"]
     assert st["result"] is None and st["error"] is None and st["kind"] == "submission"
     assert st["checks"] == len(CHECKS) and st["progress"] is None
@@ -426,7 +430,7 @@ def test_position_estimate_and_status_while_waiting_then_the_result(lab):
     lb.stub.release("held")
     # running: progress per check, hidden checks by number only
     assert HIDDEN, f"{EX} has no hidden check any more: pick another exercise for this test"
-    shown = service_mod._display_names(list(_EXERCISE.checks), False)
+    shown = visibility_mod.display_names(list(_EXERCISE.checks), False)
     for i, name in enumerate(CHECKS):
         want = {"done": i, "total": len(CHECKS), "current": shown[name]}
         wait_until(lambda: s2.get(st["status_url"]).json()["progress"] == want, 30, f"progress at check {i}")
@@ -456,13 +460,13 @@ def test_synchronous_answers_tell_how_the_grading_waited(lab):
     held = _submit_http(lb.student("s4"), "held", "HOLD", wait=False).json()
     wait_until(lambda: lb.stub.started("held"), 30, "the first grading started")
     t, o = _in_thread(lambda: _submit_http(lb.student("s5"), "queued"))
-    wait_until(lambda: lb.svc.queue.stats()["waiting"] == 1, 30, "the second submission queued")
+    wait_until(lambda: lb.svc.gradings.queue.stats()["waiting"] == 1, 30, "the second submission queued")
     lb.stub.release("held")
     t.join(30)
     assert o["r"].status_code == 201, o["r"].text
     g = o["r"].json()["grading"]
     assert g["position"] == 1 and g["estimated_wait_s"] > 0 and g["anonymous"] is False and g["note"] is None
-    assert lb.svc.grading(held["id"], _student("s4"))["state"] == "done"
+    assert lb.svc.gradings.grading(held["id"], _student("s4"))["state"] == "done"
 
 
 def test_the_anonymous_time_limit_is_what_the_grader_gets(lab, monkeypatch):
@@ -480,8 +484,8 @@ def test_the_anonymous_time_limit_is_what_the_grader_gets(lab, monkeypatch):
         seen.append(time_limit)
         return Report(ex.id, ex.meta.title, ())
 
-    monkeypatch.setattr(service_mod, "grade", fake_grade)
-    lb.svc.grader = service_mod._default_grader
+    monkeypatch.setattr(gradings_mod, "grade", fake_grade)
+    lb.svc.gradings.grader = gradings_mod.default_grader
     assert _run(lb.anonymous("192.0.2.31"), "anon").status_code == 200
     assert _submit_http(lb.student("s2"), "sub").status_code == 201
     assert seen == [3.5, None]
@@ -494,7 +498,7 @@ def test_the_anonymous_time_limit_is_what_the_grader_gets(lab, monkeypatch):
 def test_a_legacy_three_argument_grader_still_works(lab):
     lb = lab()
     calls = []
-    lb.svc.grader = lambda ex, source, only: calls.append(only) or Report(ex.id, ex.meta.title, ())
+    lb.svc.gradings.grader = lambda ex, source, only: calls.append(only) or Report(ex.id, ex.meta.title, ())
     assert _run(lb.anonymous("192.0.2.40"), "x").status_code == 200 and len(calls) == 1
 
 
@@ -503,8 +507,8 @@ def test_stopping_ends_waiting_gradings_with_503(lab):
     _submit_http(lb.student("s1"), "held", "HOLD", wait=False)
     wait_until(lambda: lb.stub.started("held"), 30, "the first grading started")
     t, o = _in_thread(lambda: _submit_http(lb.student("s2"), "waits"))
-    wait_until(lambda: lb.svc.queue.stats()["waiting"] == 1, 30, "the second submission queued")
-    lb.svc.queue.shutdown("the server is stopping; submit again when it is back")
+    wait_until(lambda: lb.svc.gradings.queue.stats()["waiting"] == 1, 30, "the second submission queued")
+    lb.svc.gradings.queue.shutdown("the server is stopping; submit again when it is back")
     t.join(30)
     assert o["r"].status_code == 503 and "stopping" in o["r"].json()["message"], o["r"].text
 

@@ -273,7 +273,7 @@ def test_a_failure_that_cannot_be_counted_is_503_not_401(tmp_path):
     with client_for(settings) as c:
         codes = _roster(c)
         svc = c.app.state.course
-        svc.pair_limiter = SharedRateLimiter(5, 900, CountingFails())
+        svc.sign_in.pair_limiter = SharedRateLimiter(5, 900, CountingFails())
         r = _login(c, student_id="s1", code="guess")
         assert r.status_code == 503 and "LAB_RATE_LIMIT_STORAGE" in r.json()["message"], r.text
         assert _login(c, student_id="s1", code=codes["s1"]).status_code == 200

@@ -13,49 +13,49 @@ from __future__ import annotations
 from typing import Any
 
 import anyio
-from fastapi import APIRouter, Depends, FastAPI, Path, Query, Request, Response
-from starlette.responses import JSONResponse
+from fastapi import APIRouter, FastAPI, Path, Query, Request, Response
+from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from app.api.auth_routes import _client as client_address  # the address the sign-in limits key on
-from app.api.auth_routes import course_service, install_course_errors, principal
 from app.api.auth_routes import router as auth_router
 from app.api.course_schemas import COURSE_ERRORS, GRADING_ID_PATTERN, WAIT_QUERY, GradingState, SourceBody
+from app.api.deps import (ClientAddress, CourseDep, CurrentPrincipal, CurrentStudent, OwnSubmissionsReader,
+                          SubmissionReader, current_principal, instructor_principal)
 from app.api.errors import ApiError
 from app.api.instructor_routes import router as instructor_router
-from app.course.service import CourseError, CourseService, Principal
+from app.course.context import CourseError
+from app.course.service import CourseService
 from app.settings import Settings
 
-__all__ = ["router", "install_course"]
+__all__ = ["router", "install_course", "install_course_errors"]
 
 router = APIRouter(prefix="/api", tags=["exercises"], responses=COURSE_ERRORS)
 
 
 @router.get("/exercises", summary="Examples and exercises, grouped by section")
-def list_all(request: Request, p: Principal = Depends(principal)) -> dict[str, Any]:
+def list_all(course: CourseDep, p: CurrentPrincipal) -> dict[str, Any]:
     """A signed-in student also gets their own status per exercise (attempts, best and last score)."""
-    return course_service(request).catalog(p)
+    return course.catalog.listing(p)
 
 
 @router.get("/exercises/{exercise_id}", summary="One exercise: statement, starter, visible checks")
-def detail(exercise_id: str, request: Request, p: Principal = Depends(principal)) -> dict[str, Any]:
+def detail(exercise_id: str, course: CourseDep, p: CurrentPrincipal) -> dict[str, Any]:
     """The statement as HTML with MathML, the starter file, required functions, the visible checks by
     name, how many hidden checks there are and their points (never their parameters)."""
-    return course_service(request).exercise_detail(exercise_id, p)
+    return course.catalog.exercise_detail(exercise_id, p)
 
 
 _QUEUED = {202: {"model": GradingState, "description": "`?wait=false`: queued; follow `status_url`"}}
 
 
 @router.post("/exercises/{exercise_id}/run", summary="Run the visible checks (not recorded)", responses=_QUEUED)
-async def run(exercise_id: str, body: SourceBody, request: Request, response: Response,
-              wait: bool = Query(True, description=WAIT_QUERY), p: Principal = Depends(principal)
-              ) -> dict[str, Any]:
+async def run(exercise_id: str, body: SourceBody, response: Response, course: CourseDep, p: CurrentPrincipal,
+              client: ClientAddress, wait: bool = Query(True, description=WAIT_QUERY)) -> dict[str, Any]:
     """Open to anyone: the student's code runs in the grader's sandbox; the report is the student view.
 
     Anonymous runs: one at a time per client address, a short time limit (LAB_ANONYMOUS_TIME_LIMIT_S) and
     a bounded share of the graders, after every signed-in grading in the queue."""
-    out = await course_service(request).run(exercise_id, body.source, p, client=client_address(request), wait=wait)
+    out = await course.gradings.run(exercise_id, body.source, p, client=client, wait=wait)
     if not wait:
         response.status_code = 202
     return out
@@ -63,34 +63,32 @@ async def run(exercise_id: str, body: SourceBody, request: Request, response: Re
 
 @router.post("/exercises/{exercise_id}/submissions", status_code=201, summary="Submit (signed-in student)",
              responses=_QUEUED)
-async def submit(exercise_id: str, body: SourceBody, request: Request, response: Response,
-                 wait: bool = Query(True, description=WAIT_QUERY), p: Principal = Depends(principal)
-                 ) -> dict[str, Any]:
+async def submit(exercise_id: str, body: SourceBody, response: Response, course: CourseDep, p: CurrentStudent,
+                 client: ClientAddress, wait: bool = Query(True, description=WAIT_QUERY)) -> dict[str, Any]:
     """Graded on every check and recorded; the response is the student view of the report. One grading
     (submission or run) at a time per student: another while one is queued or running gets 429."""
-    out = await course_service(request).submit(exercise_id, body.source, p, client=client_address(request),
-                                               wait=wait)
+    out = await course.gradings.submit(exercise_id, body.source, p, client=client, wait=wait)
     if not wait:
         response.status_code = 202
     return out
 
 
 @router.get("/gradings/{grading_id}", response_model=GradingState, summary="A queued or running grading's state")
-def grading(request: Request, grading_id: str = Path(pattern=GRADING_ID_PATTERN),
-            p: Principal = Depends(principal)) -> dict[str, Any]:
+def grading(course: CourseDep, p: CurrentPrincipal,
+            grading_id: str = Path(pattern=GRADING_ID_PATTERN)) -> dict[str, Any]:
     """Position in the queue, estimated wait, progress while it runs; once done the answer run or submit
     would have given (`result`) or their error (`error`). Only the caller's own (404 otherwise)."""
-    return course_service(request).grading(grading_id, p)
+    return course.gradings.grading(grading_id, p)
 
 
 @router.get("/exercises/{exercise_id}/submissions", summary="My submissions of an exercise (newest first)")
-def my_submissions(exercise_id: str, request: Request, p: Principal = Depends(principal)) -> list[dict[str, Any]]:
-    return course_service(request).own_submissions(exercise_id, p)
+def my_submissions(exercise_id: str, course: CourseDep, p: OwnSubmissionsReader) -> list[dict[str, Any]]:
+    return course.submissions.own_submissions(exercise_id, p)
 
 
 @router.get("/submissions/{submission_id}", summary="One submission (owner or instructor)")
-def submission(submission_id: str, request: Request, p: Principal = Depends(principal)) -> dict[str, Any]:
-    return course_service(request).get_submission(submission_id, p)
+def submission(submission_id: str, course: CourseDep, p: SubmissionReader) -> dict[str, Any]:
+    return course.submissions.get_submission(submission_id, p)
 
 
 class JobsGuard:
@@ -127,10 +125,21 @@ class JobsGuard:
         if kind == "sweep":
             return None
         try:
-            svc.require_instructor(principal(request))
+            instructor_principal(current_principal(request))
         except CourseError as exc:
             return ApiError(exc.status, exc.errors, exc.type).response()
         return None
+
+
+def install_course_errors(app: FastAPI) -> None:
+    """Answer :class:`CourseError` in the app's error format ``{"message", "detail"}``."""
+
+    @app.exception_handler(CourseError)
+    async def course_error(request: Request, exc: CourseError) -> JSONResponse:
+        resp = ApiError(exc.status, exc.errors, exc.type).response()
+        for k, v in (exc.headers or {}).items():
+            resp.headers[k] = v
+        return resp
 
 
 def install_course(app: FastAPI, settings: Settings) -> CourseService:

@@ -10,9 +10,9 @@ from fastapi.responses import PlainTextResponse
 from app.api import catalog
 from app.api.schemas import (ControllerItem, ErrorResponse, Health, JobResults, JobStatus, ModelItem,
                              SimulationRequest, SimulationResponse, SweepAccepted, TrajectoryItem)
-from app.api.auth_routes import principal
+from app.api.deps import current_principal
 from app.api.service import JOB_TOKEN_HEADER, Services
-from app.course.service import CourseError
+from app.course.context import CourseError
 from app.jobs.sweep import SweepRequest
 
 __all__ = ["router"]
@@ -36,8 +36,8 @@ def health(request: Request, response: Response) -> dict[str, Any]:
     body = _services(request).health()
     course = getattr(request.app.state, "course", None)
     if course is not None:
-        body["grading"] = course.grading_status()
-        body["sign_in"] = course.sign_in_status()
+        body["grading"] = course.context.grading_status()
+        body["sign_in"] = course.sign_in.status()
         if not body["grading"]["available"] or not body["sign_in"]["available"]:
             body["status"] = "degraded"
     if not body["database"]["writable"]:
@@ -102,7 +102,7 @@ def _is_instructor(request: Request) -> bool:
     if course is None:
         return False
     try:
-        return principal(request).is_instructor
+        return current_principal(request).is_instructor
     except CourseError:
         return False
 

@@ -1,7 +1,7 @@
 """The fair grading queue: interactive gradings (runs and submissions) wait here for a grading thread.
 
 :class:`GradingQueue` replaces a plain thread pool in front of the
-``LAB_GRADING_THREADS`` grading threads of :class:`app.course.service.CourseService`.
+``LAB_GRADING_THREADS`` grading threads of :class:`app.course.gradings.GradingService`.
 It knows nothing about HTTP or the database: a job is a callable, a key (who
 it counts against) and whether it is anonymous. The rules:
 

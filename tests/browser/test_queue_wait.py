@@ -77,7 +77,7 @@ def held_server(tmp_path_factory) -> Iterator[tuple[str, Any, HeldGrader]]:
     with live_server(app.state.settings, app) as url:
         svc = app.state.course
         grader = HeldGrader()
-        svc.grader = grader
+        svc.gradings.grader = grader
         try:
             yield url, svc, grader
         finally:
@@ -181,7 +181,7 @@ def test_page_says_which_limit_when_the_client_has_a_run_in_flight(held_server, 
         page.locator(".ex-right").screenshot(path=str(ARTIFACTS / "queue_wait_refused.png"))
     finally:
         grader.release("other", *_all("other"))
-    wait_until(lambda: svc.queue.stats()["running"] == 0, 30, "the held run ended")
+    wait_until(lambda: svc.gradings.queue.stats()["running"] == 0, 30, "the held run ended")
 
 
 def test_signed_in_submission_through_the_queue_is_recorded(held_server, page):
@@ -212,7 +212,7 @@ def test_page_without_progress_reports_shows_running_and_the_estimate(held_serve
         assert release.wait(120)
         return Report(ex.id, ex.meta.title, ())
 
-    svc.grader = quiet
+    svc.gradings.grader = quiet
     try:
         page.goto(f"{url}/exercises/{EX}")
         wait_js(page, "document.body.dataset.ready === '1'", timeout=30_000)
@@ -227,4 +227,4 @@ def test_page_without_progress_reports_shows_running_and_the_estimate(held_serve
                 timeout=30_000)
     finally:
         release.set()
-        svc.grader = grader
+        svc.gradings.grader = grader
