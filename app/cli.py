@@ -8,6 +8,8 @@
 * ``python -m app grade-batch EXERCISE DIR --out grades.csv [--roster R.csv] [--workers N]`` -- a whole class;
 * ``python -m app jobs list|show|resume|retry [JOB_ID]`` -- inspect a database's jobs, resume stalled ones,
   retry failed items;
+* ``python -m app db upgrade|current|revision`` -- migrate the database's schema to this version's
+  (the server does it when it starts), show its revision, write a new migration (developers);
 * ``python -m app settings`` -- every LAB_* setting with its default and meaning (docs/settings.md).
 
 Exit status: 0 done, 1 not full marks / failed items, 2 bad input, 3 the machine cannot do it
@@ -525,6 +527,68 @@ def _run_job(store: Any, job: Any, backend: str, args: argparse.Namespace) -> in
     return 1 if rec.failed else 0
 
 
+def _db(args: argparse.Namespace) -> int:
+    """``db upgrade|current|revision``: the schema migrations of a database (app/store/migrate.py)."""
+    import tempfile
+
+    from app.settings import Settings
+    from app.store import Store
+    from app.store import migrate
+    from app.store.preflight import StorageError, describe_db_error
+    from app.store.writer_lock import acquire
+
+    settings = Settings()
+    if args.db_command == "revision":
+        # The models against a scratch database at head, not the production one: writing a migration must not
+        # depend on (or touch) a live database.
+        with tempfile.TemporaryDirectory(prefix="lab-db-revision-") as tmp:
+            store = Store(args.database or f"sqlite:///{tmp}/scratch.db")
+            try:
+                path = migrate.new_revision(store, args.message)
+            finally:
+                store.close()
+        if path is None:
+            print("the models and the migrations agree: nothing to write", file=sys.stderr)
+            return 0
+        print(f"wrote {path}: read it, and adjust what autogenerate cannot know (renames, data to move)",
+              file=sys.stderr)
+        return 0
+    url = args.database or settings.database_url
+    try:
+        store = Store(url, settings.database_schema if args.database is None else None)
+    except Exception as exc:  # noqa: BLE001 - one line, whatever the driver raised
+        print(f"cannot open the database: {describe_db_error(url, exc)}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    try:
+        if args.db_command == "current":
+            st = migrate.state(store)
+            print(st.describe())
+            return EXIT_UNAVAILABLE if st.unknown else 0 if st.at_head else 1
+        # upgrade: a SQLite file is migrated only by the one process that may write it (no server running)
+        lock = acquire(url)
+        try:
+            result = migrate.upgrade(store)
+        finally:
+            if lock is not None:
+                lock.release()
+        if not result.changed:
+            print(f"already at {', '.join(result.after)} (head): nothing to do", file=sys.stderr)
+        else:
+            what = ("adopted the tables made before migrations (every row kept), "
+                    if result.adopted else "created the tables, " if result.before is None else "")
+            print(f"{what}upgraded from {', '.join(result.before or ()) or 'nothing'} to {', '.join(result.after)}",
+                  file=sys.stderr)
+        return 0
+    except StorageError as exc:  # a newer revision, the SQLite file in use by a server
+        print(f"cannot upgrade: {exc}" if args.db_command == "upgrade" else str(exc), file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    except Exception as exc:  # noqa: BLE001 - the database refused: one line
+        print(f"cannot use the database: {describe_db_error(url, exc)}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    finally:
+        store.close()
+
+
 def _settings(args: argparse.Namespace) -> int:
     """``settings``: every LAB_* variable with its default and meaning (docs/settings.md is this output)."""
     from app.settings import settings_markdown
@@ -632,6 +696,23 @@ def build_parser() -> argparse.ArgumentParser:
     for p in (js, jr, jt):
         p.add_argument("job_id", help="the job's id (python -m app jobs list)")
     jb.set_defaults(func=_jobs)
+
+    db = sub.add_parser("db", help="the database's schema: upgrade it to this version's (the server does so when "
+                                   "it starts), show its revision, write a new migration")
+    # As for `jobs`: --database before or after the action.
+    db.add_argument("--database", default=None, help="the database URL (default: LAB_DATABASE_URL, in "
+                                                     "LAB_DATABASE_SCHEMA; for revision: a scratch SQLite file)")
+    dsub = db.add_subparsers(dest="db_command", required=True)
+    du = dsub.add_parser("upgrade", help="migrate the database to this version's schema, keeping every row "
+                                         "(a SQLite file only while no server uses it)")
+    dc = dsub.add_parser("current", help="the database's schema revision and this version's head; exit status 1 "
+                                         "when an upgrade is pending, 3 for a revision this version does not know")
+    dr = dsub.add_parser("revision", help="(developers) write the next migration, app/store/migrations/versions/"
+                                          "NNNN_MESSAGE.py, from what the models have and the migrations lack")
+    dr.add_argument("--message", "-m", required=True, help="what the migration does (also its file name)")
+    for p in (du, dc, dr):
+        p.add_argument("--database", default=argparse.SUPPRESS, help="as before the action")
+    db.set_defaults(func=_db)
     st = sub.add_parser("settings", help="list every LAB_* environment variable with its default and meaning")
     st.set_defaults(func=_settings)
     return parser

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Optional, Sequence
 
-from sqlalchemy import Engine, and_, create_engine, delete, event, func, insert, inspect, or_, select, text, update
+from sqlalchemy import Engine, and_, create_engine, delete, event, func, insert, or_, select, text, update
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import sessionmaker
 from sqlalchemy.pool import StaticPool
@@ -142,7 +142,12 @@ def make_engine(url: str, schema: str | None = None) -> Engine:
         return engine
     engine = create_engine(u, pool_pre_ping=True)
     if schema:
+        from app.store.migrate import lock_key
+
         with engine.begin() as conn:
+            # Under the migration lock: two processes creating the schema at once would otherwise race
+            # (IF NOT EXISTS does not stop the second from failing on the catalog's unique index).
+            conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": lock_key(schema)})
             conn.execute(text(f'CREATE SCHEMA IF NOT EXISTS "{schema}"'))
         engine = engine.execution_options(schema_translate_map={None: schema})
     return engine
@@ -197,34 +202,30 @@ class Store:
         self._session = sessionmaker(self.engine, expire_on_commit=False)
 
     def create_all(self) -> None:
-        """Create the tables that do not exist yet, and add the columns newer versions need to old ones."""
-        Base.metadata.create_all(self.engine)
-        self._migrate()
+        """Bring the database's schema to this code's head revision, in place (:func:`app.store.migrate.upgrade`).
 
-    #: Columns added after the first release: (table, column, SQL type). ``create_all`` makes them in a fresh
-    #: database; :meth:`_migrate` adds them to an older one (idempotent, safe with several processes).
+        A fresh database gets every table; one made before migrations is adopted (the missing tables and the
+        columns of later releases added, every row kept); one at head costs a single query. A database at a
+        revision this code does not know raises :class:`app.store.migrate.SchemaVersionError` (one line).
+        """
+        from app.store.migrate import upgrade
+
+        upgrade(self)
+
+    #: Columns added after the first release: (table, column, SQL type). The baseline migration
+    #: (``migrations/versions/0001_baseline.py``, which has its own frozen copy) adds them to a database made
+    #: before migrations; tests drop them to make such a database.
     ADDED_COLUMNS = (("jobs", "backend", "VARCHAR(16)"), ("job_items", "lease_owner", "VARCHAR(128)"),
                      ("job_items", "lease_expires", "FLOAT"))
 
-    def _migrate(self) -> None:
-        with self.engine.connect() as conn:
-            insp = inspect(conn)
-            have = {t: {c["name"] for c in insp.get_columns(t, schema=self.schema)}
-                    for t in {t for t, _, _ in self.ADDED_COLUMNS}}
-        missing = [(t, c, ty) for t, c, ty in self.ADDED_COLUMNS if c not in have[t]]
-        if not missing:
-            return
-        pg = self.engine.dialect.name == "postgresql"
-        with self.engine.begin() as conn:
-            for table, column, sqltype in missing:
-                name = f'"{self.schema}"."{table}"' if self.schema else f'"{table}"'
-                if pg:  # another process may be migrating at the same moment
-                    conn.execute(text(f'ALTER TABLE {name} ADD COLUMN IF NOT EXISTS "{column}" {sqltype}'))
-                else:
-                    conn.execute(text(f'ALTER TABLE {name} ADD COLUMN "{column}" {sqltype}'))
-
     def drop_all(self) -> None:
+        """Drop every table, ``alembic_version`` included (a later :meth:`create_all` starts from nothing)."""
+        from app.store.migrate import VERSION_TABLE
+
         Base.metadata.drop_all(self.engine)
+        with self.engine.begin() as conn:
+            name = f'"{self.schema}"."{VERSION_TABLE}"' if self.schema else f'"{VERSION_TABLE}"'
+            conn.execute(text(f"DROP TABLE IF EXISTS {name}"))
 
     def close(self) -> None:
         self.engine.dispose()

@@ -1,0 +1,1 @@
+"""The revisions, ``NNNN_<message>.py``, oldest first (Alembic reads the files, skipping this one)."""
