@@ -1,179 +1,188 @@
-// A small, accessible code editor: a <textarea> (the real, editable text) over a highlighted <pre>
-// (what the eye sees), with a line-number gutter, Tab / Shift+Tab indentation and a marked error line.
-// No library: the text stays in a native textarea, so the browser's undo, selection, screen readers,
-// copy and paste all keep working.
+// The code editor of the exercise page: CodeMirror 6 (bundled offline in /static/vendor/codemirror/,
+// see the README there), with Python highlighting, 4-space auto-indent, bracket matching and closing,
+// line numbers, a marked error line and a drag handle for its height.
+//
+// The bundle (~375 kB) is loaded with a dynamic import, so the page shows at once: until it is in,
+// the code sits in a plain <textarea> that already works; the editor then takes its text over. If the
+// bundle cannot load, the textarea stays and the page still works.
+//
+// The API the page uses: new CodeEditor(host, opts), .value (get / set), .focus(), .markError(n | null),
+// .ready (a promise, resolved once the final editor is in place).
 
-const KEYWORDS = new Set(("False None True and as assert async await break class continue def del elif else except finally " +
-  "for from global if import in is lambda nonlocal not or pass raise return try while with yield match case").split(" "));
-const BUILTINS = new Set(("abs all any bool dict enumerate float int len list max min print range round sum tuple zip " +
-  "isinstance ValueError TypeError NotImplementedError Exception self math np numpy").split(" "));
+const BUNDLE = "/static/vendor/codemirror/codemirror.min.js";
+const HEIGHT_KEY = "lab.editor.height";
+const MIN_H = 160; // px: a few lines
+const maxH = () => Math.max(MIN_H + 40, Math.round(window.innerHeight * 0.9));
+const clampH = (h) => Math.min(maxH(), Math.max(MIN_H, Math.round(h)));
 
-// One regular expression, one alternative per token class (order matters: strings and comments first).
-const TOKEN = /("""[\s\S]*?(?:"""|$)|'''[\s\S]*?(?:'''|$)|"(?:[^"\\\n]|\\.)*"?|'(?:[^'\\\n]|\\.)*'?)|(#[^\n]*)|(\b\d[\d_]*(?:\.\d*)?(?:[eE][+-]?\d+)?j?\b|\.\d+(?:[eE][+-]?\d+)?)|(@[\w.]+)|([A-Za-z_]\w*)/g;
-
-const esc = (s) => s.replace(/&/g, "&amp;").replace(/</g, "&lt;").replace(/>/g, "&gt;");
-
-/** Python source -> HTML with <span class="tok-..."> around keywords, strings, comments, numbers, names. */
-export function highlightPython(src) {
-  let out = "", last = 0, prev = "";
-  for (const m of src.matchAll(TOKEN)) {
-    out += esc(src.slice(last, m.index));
-    const [text, str, comment, num, deco, name] = m;
-    let cls = null;
-    if (str) cls = "str";
-    else if (comment) cls = "com";
-    else if (num) cls = "num";
-    else if (deco) cls = "dec";
-    else if (name) cls = KEYWORDS.has(name) ? "kw" : prev === "def" || prev === "class" ? "fn" : BUILTINS.has(name) ? "bi" : null;
-    out += cls ? `<span class="tok-${cls}">${esc(text)}</span>` : esc(text);
-    if (name) prev = name;
-    last = m.index + text.length;
-  }
-  return out + esc(src.slice(last));
+let cmPromise = null;
+/** The CodeMirror bundle's module, imported once. */
+export function loadCodeMirror() {
+  if (!cmPromise) cmPromise = import(BUNDLE).catch((e) => { cmPromise = null; throw e; });
+  return cmPromise;
 }
 
-const INDENT = "    ";
+/** The extensions of the error-line mark: a state field (line number or null) that draws a line
+ * decoration and a gutter class, set by an effect and cleared by any edit of the text. */
+function errorLineExtension(cm) {
+  const setError = cm.StateEffect.define();
+  const lineDeco = cm.Decoration.line({ class: "cm-error-line", attributes: { title: "The error is on this line" } });
+  const gutterMark = new (class extends cm.GutterMarker {})();
+  gutterMark.elementClass = "cm-error-gutter";
+  const field = cm.StateField.define({
+    create: () => null,
+    update(line, tr) {
+      for (const e of tr.effects) if (e.is(setError)) return e.value;
+      return tr.docChanged ? null : line;
+    },
+    provide: (f) => [
+      cm.EditorView.decorations.compute([f, "doc"], (s) => {
+        const n = s.field(f);
+        return n ? cm.Decoration.set([lineDeco.range(s.doc.line(n).from)]) : cm.Decoration.none;
+      }),
+      cm.gutterLineClass.compute([f, "doc"], (s) => {
+        const n = s.field(f);
+        return n ? cm.RangeSet.of([gutterMark.range(s.doc.line(n).from)]) : cm.RangeSet.empty;
+      }),
+    ],
+  });
+  return { setError, field };
+}
+
+/** Colours: the app's own .tok-* classes (app.css), as the editor before CodeMirror used. */
+function highlightStyle(cm) {
+  const t = cm.tags;
+  return cm.HighlightStyle.define([
+    { tag: [t.keyword, t.bool, t.null, t.self], class: "tok-kw" },
+    { tag: [t.string, t.special(t.string), t.escape], class: "tok-str" },
+    { tag: t.comment, class: "tok-com" },
+    { tag: t.number, class: "tok-num" },
+    { tag: [t.function(t.definition(t.variableName)), t.definition(t.className)], class: "tok-fn" },
+    { tag: [t.function(t.variableName), t.function(t.propertyName)], class: "tok-call" },
+    { tag: t.meta, class: "tok-dec" },
+    { tag: t.invalid, class: "tok-err" },
+  ]);
+}
 
 export class CodeEditor {
   /**
    * @param {HTMLElement} host  an empty element; the editor fills it
-   * @param {{label: string, value?: string, onChange?: (text: string) => void, rows?: number}} opts
+   * @param {{id?: string, label: string, describedBy?: string, value?: string,
+   *          onChange?: (text: string) => void}} opts
+   *   onChange: called after each edit by the user (not after setting .value)
    */
   constructor(host, opts) {
+    this.opts = opts;
     this.onChange = opts.onChange || (() => {});
+    this.host = host;
+    this.view = null;
     this.errorLine = null;
+    this.silent = false;
     host.classList.add("editor");
-    this.gutter = document.createElement("div");
-    this.gutter.className = "gutter";
-    this.gutter.setAttribute("aria-hidden", "true");
-    const area = document.createElement("div");
-    area.className = "code-area";
-    this.pre = document.createElement("pre");
-    this.pre.className = "hl";
-    this.pre.setAttribute("aria-hidden", "true");
-    this.code = document.createElement("code");
-    this.pre.append(this.code);
+    const saved = Number(localStorage.getItem(HEIGHT_KEY));
+    if (saved > 0) host.style.height = `${clampH(saved)}px`;
+    // until CodeMirror is in: a plain textarea, already editable
     this.ta = document.createElement("textarea");
-    Object.assign(this.ta, { spellcheck: false, wrap: "off", id: opts.id || "code" });
+    Object.assign(this.ta, { spellcheck: false, wrap: "off", id: opts.id || "code", className: "editor-plain" });
+    this.ta.value = opts.value || "";
     this.ta.setAttribute("autocapitalize", "off");
     this.ta.setAttribute("autocomplete", "off");
     this.ta.setAttribute("aria-label", opts.label);
     if (opts.describedBy) this.ta.setAttribute("aria-describedby", opts.describedBy);
-    // the error line's band: positioned in sync(), behind the transparent textarea
-    this.band = document.createElement("div");
-    this.band.className = "err-band";
-    this.band.hidden = true;
-    area.append(this.band, this.pre, this.ta);
-    host.replaceChildren(this.gutter, area);
-    if (opts.rows) host.style.setProperty("--rows", String(opts.rows));
-    // Tab indents; Escape then Tab moves focus on (so the editor never traps the keyboard)
-    this.tabMoves = false;
-    this.ta.addEventListener("keydown", (e) => this.keydown(e));
-    this.ta.addEventListener("input", () => { this.render(); this.onChange(this.value); });
-    this.ta.addEventListener("scroll", () => this.sync());
-    this.ta.addEventListener("blur", () => { this.tabMoves = false; });
-    this.value = opts.value || "";
+    this.ta.addEventListener("input", () => this.onChange(this.ta.value));
+    this.handle = this.makeHandle();
+    host.replaceChildren(this.ta, this.handle);
+    this.ready = loadCodeMirror().then((cm) => { this.mount(cm); return true; }, (err) => {
+      console.warn(`The code editor could not load (${err.message}); using a plain text box.`);
+      host.classList.add("plain");
+      return false;
+    });
   }
 
-  get value() { return this.ta.value; }
+  mount(cm) {
+    const opts = this.opts;
+    const hadFocus = document.activeElement === this.ta;
+    const { setError, field } = errorLineExtension(cm);
+    this.cm = cm;
+    this.setError = setError;
+    const attrs = { id: opts.id || "code", "aria-label": opts.label, autocapitalize: "off", autocorrect: "off", spellcheck: "false" };
+    if (opts.describedBy) attrs["aria-describedby"] = opts.describedBy;
+    const state = cm.EditorState.create({
+      doc: this.ta.value,
+      extensions: [
+        cm.lineNumbers(), cm.highlightActiveLineGutter(), cm.highlightSpecialChars(), cm.history(), cm.drawSelection(),
+        cm.indentUnit.of("    "), cm.EditorState.tabSize.of(4), cm.indentOnInput(), cm.bracketMatching(), cm.closeBrackets(),
+        cm.highlightActiveLine(), cm.python(), cm.syntaxHighlighting(highlightStyle(cm)), field,
+        // Tab indents, Shift+Tab dedents; Escape then Tab (or Ctrl+M, which toggles it) moves the focus on
+        cm.keymap.of([...cm.closeBracketsKeymap, ...cm.defaultKeymap, ...cm.historyKeymap, cm.indentWithTab]),
+        cm.EditorView.contentAttributes.of(attrs),
+        cm.EditorView.updateListener.of((u) => {
+          if (u.docChanged && !this.silent) this.onChange(u.state.doc.toString());
+        }),
+      ],
+    });
+    this.view = new cm.EditorView({ state });
+    this.ta.replaceWith(this.view.dom);
+    if (this.errorLine) this.markError(this.errorLine);
+    if (hadFocus) this.view.focus();
+  }
+
+  get value() { return this.view ? this.view.state.doc.toString() : this.ta.value; }
 
   set value(text) {
-    this.ta.value = text;
-    this.render();
+    text = String(text ?? "");
+    if (!this.view) { this.ta.value = text; return; }
+    this.silent = true;
+    try {
+      this.view.dispatch({ changes: { from: 0, to: this.view.state.doc.length, insert: text }, selection: { anchor: 0 },
+                           scrollIntoView: true });
+    } finally { this.silent = false; }
   }
 
-  focus() { this.ta.focus(); }
+  focus() { (this.view || this.ta).focus(); }
 
-  /** Mark line n (1-based) as the error line, or clear the mark with null; scrolls it into view. */
+  /** Mark line n (1-based) of the text as the error line and scroll it into view, or clear the mark
+   * with null. The mark goes away by itself at the next edit. */
   markError(n) {
-    this.errorLine = n && n >= 1 ? n : null;
-    this.render();
-    if (this.errorLine) {
-      const lh = parseFloat(getComputedStyle(this.ta).lineHeight) || 20;
-      const top = (this.errorLine - 1) * lh;
-      if (top < this.ta.scrollTop || top > this.ta.scrollTop + this.ta.clientHeight - 2 * lh) this.ta.scrollTop = Math.max(0, top - 3 * lh);
-      this.sync();
-    }
+    this.errorLine = Number.isInteger(n) && n >= 1 ? n : null;
+    if (!this.view) return;
+    const doc = this.view.state.doc;
+    const line = this.errorLine && this.errorLine <= doc.lines ? this.errorLine : null;
+    const effects = [this.setError.of(line)];
+    if (line) effects.push(this.cm.EditorView.scrollIntoView(doc.line(line).from, { y: "center" }));
+    this.view.dispatch({ effects });
   }
 
-  render() {
-    const text = this.ta.value;
-    const lines = text.split("\n");
-    const html = highlightPython(text);
-    // the trailing newline keeps the <pre> as tall as the textarea's content when the text ends with "\n"
-    this.code.innerHTML = html + "\n ";
-    const nums = [];
-    for (let i = 1; i <= lines.length; i++) {
-      nums.push(i === this.errorLine ? `<span class="err" title="error on this line">${i}</span>` : String(i));
-    }
-    this.gutter.innerHTML = nums.join("\n") + "\n ";
-    this.sync();
-  }
-
-  sync() {
-    this.pre.scrollTop = this.ta.scrollTop;
-    this.pre.scrollLeft = this.ta.scrollLeft;
-    this.gutter.scrollTop = this.ta.scrollTop;
-    this.band.hidden = !this.errorLine;
-    if (this.errorLine) {
-      const cs = getComputedStyle(this.ta);
-      const lh = parseFloat(cs.lineHeight) || 20;
-      this.band.style.top = `${parseFloat(cs.paddingTop) + (this.errorLine - 1) * lh - this.ta.scrollTop}px`;
-      this.band.style.height = `${lh}px`;
-    }
-  }
-
-  /** Replace the selected range [s, e) with text and select [s + a, s + b) after. */
-  replace(s, e, text, a, b) {
-    this.ta.setSelectionRange(s, e);
-    // execCommand keeps the browser's undo history; fall back to setRangeText where unavailable
-    if (!document.execCommand || !document.execCommand("insertText", false, text)) {
-      this.ta.setRangeText(text, s, e, "end");
-      this.render();
-      this.onChange(this.value);
-    }
-    this.ta.setSelectionRange(s + a, s + b);
-  }
-
-  keydown(e) {
-    const ta = this.ta;
-    if (e.isComposing) return;
-    if (e.key === "Escape") { this.tabMoves = true; return; }
-    if (e.key !== "Tab" && e.key !== "Shift") this.tabMoves = false;
-    if (e.key !== "Tab" || this.tabMoves || e.ctrlKey || e.altKey || e.metaKey) {
-      if (e.key === "Enter" && !e.shiftKey && !e.ctrlKey) this.newline(e);
-      return;
-    }
-    e.preventDefault();
-    const v = ta.value, s = ta.selectionStart, en = ta.selectionEnd;
-    const lineStart = v.lastIndexOf("\n", s - 1) + 1;
-    if (s === en && !e.shiftKey) {
-      const col = s - lineStart;
-      const pad = INDENT.slice(col % INDENT.length);
-      this.replace(s, en, pad, pad.length, pad.length);
-      return;
-    }
-    // indent / dedent every line touched by the selection
-    const endIdx = en > s && v[en - 1] === "\n" ? en - 1 : en;
-    let blockEnd = v.indexOf("\n", endIdx);
-    if (blockEnd < 0) blockEnd = v.length;
-    const block = v.slice(lineStart, blockEnd).split("\n");
-    const out = e.shiftKey ? block.map((l) => l.replace(new RegExp(`^ {1,${INDENT.length}}|^\\t`), "")) : block.map((l) => INDENT + l);
-    const text = out.join("\n");
-    const firstShift = e.shiftKey ? out[0].length - block[0].length : INDENT.length;
-    const selStart = Math.max(lineStart, s + firstShift) - lineStart;
-    this.replace(lineStart, blockEnd, text, s === en ? selStart : selStart, s === en ? selStart : text.length);
-  }
-
-  /** Enter keeps the current line's indentation, one level more after a line ending in ':'. */
-  newline(e) {
-    const v = this.ta.value, s = this.ta.selectionStart, en = this.ta.selectionEnd;
-    const lineStart = v.lastIndexOf("\n", s - 1) + 1;
-    const line = v.slice(lineStart, s);
-    let indent = line.match(/^[ \t]*/)[0];
-    if (/:\s*(#.*)?$/.test(line)) indent += INDENT;
-    e.preventDefault();
-    const text = "\n" + indent;
-    this.replace(s, en, text, text.length, text.length);
+  /** The bar under the editor that drags its height (pointer or touch); the height is remembered. */
+  makeHandle() {
+    const bar = document.createElement("div");
+    bar.className = "editor-resize";
+    bar.title = "Drag to make the editor taller or shorter";
+    bar.setAttribute("aria-hidden", "true");
+    bar.addEventListener("pointerdown", (e) => {
+      if (e.button !== 0) return;
+      e.preventDefault();
+      const y0 = e.clientY, h0 = this.host.getBoundingClientRect().height;
+      bar.setPointerCapture(e.pointerId);
+      bar.classList.add("dragging");
+      const move = (ev) => { this.host.style.height = `${clampH(h0 + ev.clientY - y0)}px`; };
+      const up = () => {
+        bar.classList.remove("dragging");
+        bar.removeEventListener("pointermove", move);
+        bar.removeEventListener("pointerup", up);
+        bar.removeEventListener("pointercancel", up);
+        try { localStorage.setItem(HEIGHT_KEY, String(Math.round(this.host.getBoundingClientRect().height))); } catch { /* no storage */ }
+        if (this.view) this.view.requestMeasure();
+      };
+      bar.addEventListener("pointermove", move);
+      bar.addEventListener("pointerup", up);
+      bar.addEventListener("pointercancel", up);
+    });
+    // a double click gives the default height back
+    bar.addEventListener("dblclick", () => {
+      this.host.style.height = "";
+      try { localStorage.removeItem(HEIGHT_KEY); } catch { /* no storage */ }
+    });
+    return bar;
   }
 }

@@ -214,6 +214,15 @@ async function grade(mode) {
   }
 }
 
+/** The line of the student's file that a report blames: the first check's ``error_line`` (the server
+ * reads it from the check's message, "... line N ..."), else a "line N" in the load error; or null. */
+function errorLine(report) {
+  const n = (report.checks || []).map((c) => c.error_line).find((x) => Number.isInteger(x) && x > 0);
+  if (n) return n;
+  const m = /\bline (\d+)\b/.exec(report.load_error || "");
+  return m ? Number(m[1]) : null;
+}
+
 async function showReport(report, { mode, meta }) {
   const box = $("report");
   const view = reportView(report, {
@@ -222,8 +231,8 @@ async function showReport(report, { mode, meta }) {
   });
   box.replaceChildren(view.node);
   $("report-box").hidden = false;
-  const errLine = (report.checks || []).map((c) => c.error_line).find((n) => Number.isInteger(n) && n > 0);
-  if (errLine) state.editor.markError(errLine);
+  // an earlier submission's report ("view") is about that submission's code, not the editor's
+  if (mode !== "view") state.editor.markError(errorLine(report));
   await view.drawPlots();
   document.body.dataset.reportScore = String(report.score);
 }
@@ -278,6 +287,8 @@ async function main() {
   }
   state.ex = ex;
   showExercise(ex);
+  // the code is shown (in a plain text box) at once; the page is ready once the real editor is in
+  if (state.editor) await state.editor.ready;
   document.body.dataset.readyMs = String(Math.round(performance.now()));
   document.body.dataset.ready = "1";
   // plotly (4.8 MB) is fetched after the page is usable, so the first report draws at once

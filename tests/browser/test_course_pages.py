@@ -61,6 +61,11 @@ def _open_exercise(page, server, exercise=EXERCISE):
     page.wait_for_selector("body[data-ready='1']", timeout=30_000)
 
 
+def _code(page) -> str:
+    """The text in the exercise page's code editor (CodeMirror: read through the page's editor object)."""
+    return page.evaluate("window.labExercise.editor.value")
+
+
 def _grade(page, button: str) -> None:
     before = int(page.evaluate("Number(document.body.dataset.graded || 0)"))
     page.click(button)
@@ -74,11 +79,12 @@ def test_exercise_page_usable_and_accessible(page, server, artifacts):
     assert page.locator("#statement math").count() > 0
     assert "alpha and beta cancel the model" in page.inner_text("#checks")
     assert "1 hidden check" in page.inner_text("#hidden-note")
-    # the starter code is in the editor, highlighted, with line numbers
-    code = page.input_value("#code")
+    # the starter code is in the editor (CodeMirror), highlighted, with line numbers
+    assert page.locator("#editor .cm-editor #code.cm-content").count() == 1
+    code = _code(page)
     assert "def alpha(x: float, xd: float)" in code
     assert page.locator("#editor .tok-kw").count() > 3
-    assert page.inner_text("#editor .gutter").split()[:3] == ["1", "2", "3"]
+    assert page.inner_text("#editor .cm-lineNumbers").split()[:3] == ["1", "2", "3"]
     # anonymous: Submit says sign-in is needed, with a link
     assert "sign-in" in page.inner_text("#signin-note")
     # every control is labelled
@@ -90,11 +96,11 @@ def test_exercise_page_usable_and_accessible(page, server, artifacts):
     # Tab indents inside the editor (4 spaces to the next stop); Escape then Tab leaves it for the buttons
     page.fill("#code", "def f():\nreturn 1\n")
     page.focus("#code")
-    page.evaluate("document.getElementById('code').setSelectionRange(9, 9)")
+    page.evaluate("window.labExercise.editor.view.dispatch({selection: {anchor: 9}})")
     page.keyboard.press("Tab")
-    assert page.input_value("#code") == "def f():\n    return 1\n"
+    assert _code(page) == "def f():\n    return 1\n"
     page.keyboard.press("Shift+Tab")
-    assert page.input_value("#code") == "def f():\nreturn 1\n"
+    assert _code(page) == "def f():\nreturn 1\n"
     page.keyboard.press("Escape")
     page.keyboard.press("Tab")
     assert page.evaluate("document.activeElement.id") == "run-checks"
@@ -102,7 +108,7 @@ def test_exercise_page_usable_and_accessible(page, server, artifacts):
     wait_js(page, f"localStorage.getItem('lab.code.{EXERCISE}') === 'def f():\\nreturn 1\\n'")
     page.reload()
     page.wait_for_selector("body[data-ready='1']")
-    assert page.input_value("#code") == "def f():\nreturn 1\n"
+    assert _code(page) == "def f():\nreturn 1\n"
     page.evaluate(f"localStorage.removeItem('lab.code.{EXERCISE}')")
     page.reload()
     page.wait_for_selector("body[data-ready='1']")
@@ -172,8 +178,8 @@ def test_wrong_solution_message_and_error_line(page, server, students, artifacts
     page.fill("#code", RAISES)
     _grade(page, "#submit")
     assert f"line {RAISES_LINE}" in page.inner_text("#report")
-    assert page.inner_text("#editor .gutter .err") == str(RAISES_LINE)
-    assert page.is_visible("#editor .err-band")
+    assert page.inner_text("#editor .cm-lineNumbers .cm-error-gutter") == str(RAISES_LINE)
+    assert page.locator("#editor .cm-line.cm-error-line").inner_text().strip() == "return 2.0 / (x - x)"
     page.click(f"#report button:has-text('Show line {RAISES_LINE}')")
     assert page.evaluate("document.activeElement.id") == "code"
     page.wait_for_selector("#subs table.subs tbody tr")
@@ -343,14 +349,12 @@ def test_sign_in_form_reports_a_wrong_code_next_to_the_field(page, server, stude
     page.wait_for_url(f"{server}/exercises/{EXERCISE}")
     page.wait_for_selector("body[data-ready='1']")
     assert "s101" in page.inner_text("#whoami")
-    # the highlighted copy follows the textarea when a long file scrolls
+    # in a long file, a marked error line far down is scrolled into view, its line number beside it
     page.fill("#code", "\n".join(f"x{i} = {i}" for i in range(200)))
-    page.evaluate("document.getElementById('code').scrollTop = 1500")
-    wait_js(page, "document.querySelector('#editor .gutter').scrollTop === "
-                           "document.getElementById('code').scrollTop", timeout=10_000)
-    tops = page.evaluate("[document.getElementById('code').scrollTop, document.querySelector('#editor pre.hl').scrollTop,"
-                         " document.querySelector('#editor .gutter').scrollTop]")
-    assert tops[0] > 1000 and tops[0] == tops[1] == tops[2], tops
+    page.evaluate("window.labExercise.editor.markError(180)")
+    wait_js(page, "document.querySelector('#editor .cm-scroller').scrollTop > 1000", timeout=10_000)
+    assert page.locator("#editor .cm-line.cm-error-line").inner_text() == "x179 = 179"
+    assert page.inner_text("#editor .cm-error-gutter") == "180"
     page.evaluate(f"localStorage.removeItem('lab.code.{EXERCISE}')")
     unexpected = [e for e in page.console_errors if "status of 401" not in e]  # the wrong code's answer
     assert not unexpected, unexpected
