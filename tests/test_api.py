@@ -162,6 +162,38 @@ def test_pd_gravity_lyapunov_decreases(client):
     assert body["ideal_error"] is None
 
 
+def test_pd_gravity_lyapunov_plane_of_a_one_joint_arm(client):
+    # One joint: v (eq. 10.47) is also tabulated over the (e, e_dot) plane so the page can draw its level
+    # sets. The set point is held, so e = q_d - q, e_dot = -qd, and the grid's v must be the run's own v at
+    # the run's states: v(0) is on the e axis (qd = 0), exact; along the run bilinear interpolation of a
+    # function quadratic in each axis on a 41 x 41 grid is off by at most h^2/8 * |d2v| per axis, a few per
+    # cent of v(0) on this span, so 5e-2 v(0) bounds it.
+    doc = {"model": {"name": "one_link_arm"}, "controller": {"name": "pd_gravity", "params": {"kp": 40, "kd": 4}},
+           "trajectory": {"type": "setpoint", "q": [0.8]}, "initial_state": {"q": [0.0]},
+           "duration": 3.0, "servo_rate": 1000}
+    body = client.post("/api/simulations", json=doc).json()
+    plane = body["lyapunov"]["plane"]
+    e, ed, v = np.array(plane["e"]), np.array(plane["e_dot"]), np.array(plane["v"])
+    assert e.shape == ed.shape == (41,) and v.shape == (41, 41)
+    assert np.all(np.diff(e) > 0) and np.all(np.diff(ed) > 0) and np.all(v >= 0)
+    assert v[20, 20] == pytest.approx(0.0, abs=1e-12)  # the minimum at the origin (e = e_dot = 0)
+    # the run stays inside the tabulated window
+    err = np.array(body["error"])[:, 0]
+    assert e[0] < err.min() and err.max() < e[-1]
+    from scipy.interpolate import RegularGridInterpolator
+    v_at = RegularGridInterpolator((ed, e), v)
+    run_v = np.array(body["lyapunov"]["v"])
+    q, qd = np.array(body["q"])[:, 0], np.array(body["qd"])[:, 0]
+    along = v_at(np.column_stack([-qd, 0.8 - q]))
+    assert run_v[0] == pytest.approx(0.5 * 40 * 0.8**2, rel=1e-6)
+    assert along[0] == pytest.approx(run_v[0], rel=1e-9)
+    assert np.max(np.abs(along - run_v)) < 5e-2 * run_v[0]
+    # two joints: no plane (the state space is four-dimensional)
+    two = {**doc, "model": {"name": "two_link_arm"}, "trajectory": {"type": "setpoint", "q": [0.5, -0.3]},
+           "initial_state": {"q": [0, 0]}, "duration": 0.5}
+    assert client.post("/api/simulations", json=two).json()["lyapunov"].get("plane") is None
+
+
 def test_non_arm_frames_are_coordinates(client):
     doc = {"model": {"name": "mass_spring_block"}, "controller": {"name": "partitioned", "params": {"k_cl": 16}},
            "trajectory": {"type": "step", "q_initial": [0], "q_final": [0.1]}, "duration": 1.0, "servo_rate": 200}

@@ -145,11 +145,20 @@ class IdealError(BaseModel):
     error: Series
 
 
+class LyapunovPlane(BaseModel):
+    """v(e, e_dot) of eq. 10.47 on a grid of the (e, e_dot) plane, for drawing its level sets (one joint)."""
+
+    e: list[float] = Field(description="grid of the position error [rad or m]")
+    e_dot: list[float] = Field(description="grid of the velocity error [rad/s or m/s]")
+    v: list[list[float]] = Field(description="v at each (e_dot row, e column) [J]")
+
+
 class Lyapunov(BaseModel):
     """v = 1/2 qd^T M qd + 1/2 E^T Kp E (eq. 10.47) and vdot = -qd^T Kd qd (eq. 10.48) at the series' times."""
 
     v: list[Optional[float]]
     vdot: list[Optional[float]]
+    plane: Optional[LyapunovPlane] = Field(None, description="one-joint plants: v tabulated over the state plane")
 
 
 class SimulationResponse(BaseModel):

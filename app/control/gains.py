@@ -53,7 +53,7 @@ class ServoGains(ControllerParams):
     kv: Optional[NonNegativeGain] = Field(
         None, description="velocity gain, diagonal of K_v [1/s], >= 0; default 20 (unused with k_cl)")
     k_cl: Optional[PositiveGain] = Field(
-        None, description="closed-loop stiffness k_CL [1/s^2], > 0: sets kp = k_CL, kv = 2 sqrt(k_CL) "
+        None, title="k_CL", description="closed-loop stiffness k_CL [1/s^2], > 0: sets kp = k_CL, kv = 2 sqrt(k_CL) "
                           "(critical damping, eq. 10.18); give it instead of kp and kv")
 
     @model_validator(mode="after")

@@ -157,9 +157,31 @@ def lyapunov_overlay(scenario: Scenario, plant: Model, result: SimResult, idx: n
     kp, kd = gain_vector(p.kp, n, "kp"), gain_vector(p.kd, n, "kd", allow_zero=True)
     try:
         v = pd_gravity_lyapunov(plant, result.q[idx], result.qd[idx], result.q_d[idx], kp)
+        plane = _lyapunov_plane(plant, result, idx, kp) if n == 1 else None
     except (ValueError, np.linalg.LinAlgError):
         return None  # the plant left its domain at the end of the run
-    return {"v": v, "vdot": pd_gravity_vdot(result.qd[idx], kd)}
+    out = {"v": v, "vdot": pd_gravity_vdot(result.qd[idx], kd)}
+    if plane is not None:
+        out["plane"] = plane
+    return out
+
+
+#: Grid points per axis of the (e, e_dot) plane on which v is tabulated for a one-joint plant.
+PLANE_POINTS = 41
+
+
+def _lyapunov_plane(plant: Model, result: SimResult, idx: np.ndarray, kp: np.ndarray) -> dict[str, Any]:
+    """v(e, e_dot) of eq. 10.47 on a grid over the run's part of the state plane (one joint, set point held):
+    v = 1/2 M(q_d - e) e_dot^2 + 1/2 kp e^2, so that the page can draw its level sets under the run."""
+    q_d = float(result.q_d[-1, 0])
+    e = result.q_d[idx, 0] - result.q[idx, 0]
+    ed = -result.qd[idx, 0]  # e_dot = qd_d - qd with the set point still
+    span = lambda x: max(float(np.max(np.abs(x))) * 1.25, 1e-6)  # noqa: E731
+    eg = np.linspace(-span(e), span(e), PLANE_POINTS)
+    edg = np.linspace(-span(ed), span(ed), PLANE_POINTS)
+    m = np.array([plant.mass_matrix(np.array([q_d - x]))[0, 0] for x in eg])
+    v = 0.5 * m[None, :] * edg[:, None] ** 2 + 0.5 * float(kp[0]) * eg[None, :] ** 2  # rows: e_dot, columns: e
+    return {"e": eg, "e_dot": edg, "v": v}
 
 
 def simulation_response(scenario: Scenario, result: SimResult, points: int,

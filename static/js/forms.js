@@ -78,12 +78,57 @@ export function fieldFor(path, name, rawSchema, defs = {}, value) {
       placeholder: dflt === null || dflt === undefined ? (kind === "list" || kind === "numlist" ? "e.g. 1, 2, 3" : "default") : "" });
     input.value = formatValue(kind, v);
   }
-  const help = el("span", { class: "help", id: `${id}-help` }, kind === "list" ? `${desc} (one number for all joints, or one per joint)` : desc);
+  const perJoint = kind === "list" && !/one (number )?for all joints/i.test(desc);  // (some descriptions say it already)
+  const help = el("span", { class: "help", id: `${id}-help` }, perJoint ? `${desc} (one number for all joints, or one per joint)` : desc);
   const err = el("span", { class: "error", id: `${id}-err`, role: "alert" });
   const wrap = el("div", { class: kind === "bool" ? "field check" : "field", "data-field": path });
   if (kind === "bool") wrap.append(input, label, help, err); else wrap.append(label, input, help, err);
   help.style.gridColumn = err.style.gridColumn = "1 / -1";
+  if (isGain(path, desc) && (kind === "number" || kind === "list")) wrap.insertBefore(sliderFor(input, label.textContent, desc, v), help);
   return wrap;
+}
+
+/** A controller gain (Kp, Kv, k_CL, an adaptation rate ...): it gets a slider beside its number field. */
+function isGain(path, desc) {
+  return path.startsWith("controller.params.") && /\bgain|stiffness|k_CL|adaptation/i.test(desc);
+}
+
+/** The reference size of a gain for its slider: the value shown, else the default its description names. */
+function gainScale(value, desc) {
+  const x = Array.isArray(value) ? value[0] : value;
+  if (Number.isFinite(x) && x > 0) return x;
+  const m = /default (?:is )?([0-9.]+(?:e[-+]?[0-9]+)?)/i.exec(desc || "");
+  return m && Number(m[1]) > 0 ? Number(m[1]) : 1;
+}
+
+/**
+ * A range input mirroring a one-number field, from 0 to 4x the gain's scale: dragging it writes the number
+ * into the field (an "input" event, so live tuning re-runs); typing in the field moves it. A field holding
+ * one number per joint has its slider disabled (a slider sets all joints at once, by typing one number).
+ */
+export function sliderFor(input, name, desc, value) {
+  const top = 4 * gainScale(value, desc);
+  const slider = el("input", { type: "range", class: "gain-slider", min: "0", max: String(top), step: String(top / 400),
+                                "aria-label": `${name} slider`, "data-slider-for": input.id });
+  const sync = () => {
+    const v = readInput(input);
+    const one = typeof v === "number" && Number.isFinite(v);
+    slider.disabled = !one && input.value.trim() !== "";
+    if (one) {
+      if (v > Number(slider.max)) { slider.max = String(2 * v); slider.step = String(2 * v / 400); }
+      slider.value = String(v);
+    } else if (input.value.trim() === "") slider.value = String(gainScale(null, desc));
+  };
+  slider.addEventListener("input", () => {
+    const x = Number(slider.value);
+    input.value = String(Number(x.toPrecision(4)));
+    input.dispatchEvent(new Event("input", { bubbles: true }));
+  });
+  slider.addEventListener("change", () => input.dispatchEvent(new Event("change", { bubbles: true })));
+  input.addEventListener("input", sync);
+  input.addEventListener("change", sync);
+  sync();
+  return slider;
 }
 
 /** Fields for every property of an object schema, under path prefix. */

@@ -275,15 +275,27 @@ function fmt(x) {
   return String(x);
 }
 
+// The metrics the table shows, with readable names and units ({u}: rad or m, {tau}: N m or N).
+const METRIC_LABELS = {
+  rms_error: "RMS error per joint [{u}]",
+  rms_error_total: "RMS error, all joints [{u}]",
+  max_abs_error: "largest |error| per joint [{u}]",
+  final_error: "error at the end [{u}]",
+  max_abs_torque: "largest |torque| per joint [{tau}]",
+};
+
 function showMetrics() {
   const { A, B } = state.runs;
   const compare = $("compare").checked && A;
   const runs = compare ? [["A (previous)", A], ["B (latest)", B]] : [["latest", B]];
-  const keys = ["rms_error", "rms_error_total", "max_abs_error", "final_error", "max_abs_torque"]
+  const keys = Object.keys(METRIC_LABELS)
     .filter((k) => runs.some(([, r]) => r.response.metrics && r.response.metrics[k] !== undefined));
+  const info = (B.response.model || {});
+  const unit = info.angular === false ? "m" : "rad", tunit = info.angular === false ? "N" : "N m";
+  const label = (k) => METRIC_LABELS[k].replace("{u}", unit).replace("{tau}", tunit);
   const head = el("tr", {}, el("th", { scope: "col" }, "metric"), ...runs.map(([n, r]) => el("th", { scope: "col" }, `${n}: ${r.scenario.controller.name}`)));
   const rows = [el("tr", {}, el("td", {}, "status"), ...runs.map(([, r]) => el("td", {}, r.response.status + (r.response.message ? ` (${r.response.message})` : ""))))]
-    .concat(keys.map((k) => el("tr", {}, el("td", {}, k), ...runs.map(([, r]) => el("td", {}, fmt(r.response.metrics[k]))))));
+    .concat(keys.map((k) => el("tr", {}, el("td", { title: k }, label(k)), ...runs.map(([, r]) => el("td", {}, fmt(r.response.metrics[k]))))));
   $("metrics").replaceChildren(el("table", { class: "metrics", "aria-label": "run metrics" }, el("thead", {}, head), el("tbody", {}, ...rows)));
 }
 
@@ -331,9 +343,10 @@ async function loadAnimation(doc, response) {
   state.view.play();
 }
 
-/** Keep a finished run: B becomes A (a live run replaces the live run before it, so A stays the run it is compared with). */
+/** Keep a finished run: B becomes A, except that a live run is a draft: the next run (live or not) replaces it,
+ * so A stays the run the tuning is compared with. */
 function keepRun(doc, response, live) {
-  if (!(live && state.runs.B && state.runs.B.live)) state.runs.A = state.runs.B;
+  if (!(state.runs.B && state.runs.B.live)) state.runs.A = state.runs.B;
   state.runs.B = { scenario: doc, response, live };
 }
 
@@ -379,21 +392,31 @@ async function liveRun() {
   }
 }
 
+// A run that answered within this many seconds is cheap: live tuning turns on by itself after it.
+const LIVE_AUTO_S = 1.5;
+let runAbort = null;
+
 async function run(ev) {
   ev.preventDefault();
   clearErrors();
   if (liveAbort) liveAbort.abort();
   clearTimeout(liveTimer);
   const doc = buildScenario();
-  const btn = $("run"), status = $("status");
+  const btn = $("run"), status = $("status"), cancel = $("cancel");
+  const abort = runAbort = new AbortController();
   btn.disabled = true;
+  cancel.hidden = false;
   document.body.dataset.running = "1";
   const t0 = performance.now();
   status.className = "status";
-  status.replaceChildren(el("span", { class: "spinner", "aria-hidden": "true" }), "Simulating…");
-  const timer = setInterval(() => { status.lastChild.textContent = `Simulating… ${((performance.now() - t0) / 1000).toFixed(0)} s`; }, 1000);
+  const clock = el("span", {}, "Simulating…");
+  status.replaceChildren(el("span", { class: "spinner", "aria-hidden": "true" }), clock);
+  let timer = setInterval(() => { clock.textContent = `Simulating… ${((performance.now() - t0) / 1000).toFixed(0)} s`; }, 1000);
+  const stopClock = () => { clearInterval(timer); timer = null; };
   try {
-    const response = await postJSON(`/api/simulations?fields=${RUN_FIELDS}`, doc);
+    const response = await postJSON(`/api/simulations?fields=${RUN_FIELDS}`, doc, { signal: abort.signal });
+    stopClock();
+    const simulated = (performance.now() - t0) / 1000;
     if (!response.t || !response.t.length) throw new ApiError(0, `the run failed: ${response.message}`, []);
     keepRun(doc, response, false);
     if (response.signals && response.signals.theta_hat) {
@@ -401,21 +424,32 @@ async function run(ev) {
     }
     redraw();
     mapDamping(false);
-    status.className = response.status === "ok" ? "status ok" : "status error";
-    status.textContent = response.status === "ok" ? `Done in ${((performance.now() - t0) / 1000).toFixed(1)} s.` : `Run ${response.status}: ${response.message}`;
     history.replaceState(null, "", shareURL(doc));
     for (const id of ["share", "dl-csv", "dl-html"]) $(id).disabled = false;
-    status.append(" Loading the 3-D animation…");
+    const ok = response.status === "ok";
+    status.className = ok ? "status" : "status error";
+    status.textContent = ok ? `Simulated in ${simulated.toFixed(1)} s; loading the 3-D animation…` : `Run ${response.status}: ${response.message}`;
     await loadAnimation(doc, response);
-    status.lastChild.remove();
+    // cheap: the compiled loop ran it, or it came back quickly
+    const cheap = ["fast", "hybrid"].includes(response.engine) || simulated <= LIVE_AUTO_S;
+    const live = ok && cheap && !state.liveOffByUser && !$("live").checked;
+    if (live) $("live").checked = true;
+    if (ok) {
+      status.className = "status ok";
+      status.textContent = `Done in ${((performance.now() - t0) / 1000).toFixed(1)} s (simulated in ${simulated.toFixed(1)} s).`
+        + (live ? " Live tuning is on: change a gain and the plots follow." : "");
+    }
     document.body.dataset.runs = String(Number(document.body.dataset.runs || 0) + 1);
   } catch (err) {
     status.className = "status error";
-    if (err instanceof ApiError && err.status === 422) { showApiError(err); status.textContent = "Fix the highlighted field."; }
+    if (err.name === "AbortError") { status.className = "status"; status.textContent = "Cancelled."; }
+    else if (err instanceof ApiError && err.status === 422) { showApiError(err); status.textContent = "Fix the highlighted field."; }
     else status.textContent = `Error: ${err.message}`;
   } finally {
-    clearInterval(timer);
+    if (timer) stopClock();
     btn.disabled = false;
+    cancel.hidden = true;
+    if (runAbort === abort) runAbort = null;
     delete document.body.dataset.running;
   }
 }
@@ -472,7 +506,10 @@ async function main() {
   $("trajectory-type").addEventListener("change", () => buildTrajectoryForm());
   $("model-params").addEventListener("change", refreshScene);
   $("mismatch").addEventListener("change", () => { $("estimate-params").hidden = !$("mismatch").checked; });
-  $("preset").addEventListener("change", () => { const p = presets[$("preset").value]; if (p) loadScenario(p.scenario); });
+  $("preset").addEventListener("change", () => {
+    const p = presets[$("preset").value];
+    if (p) { loadScenario(p.scenario); $("preset").dataset.loaded = $("preset").value; }
+  });
   $("scenario").addEventListener("submit", run);
   $("compare").addEventListener("change", redraw);
   $("play").addEventListener("click", async () => {
@@ -485,7 +522,11 @@ async function main() {
     }
     state.view.playing ? state.view.pause() : state.view.play();
   });
-  $("live").addEventListener("change", () => { if ($("live").checked) scheduleLive(); });
+  $("live").addEventListener("change", () => {
+    state.liveOffByUser = !$("live").checked;  // a choice the automatic switch-on respects
+    if ($("live").checked) scheduleLive();
+  });
+  $("cancel").addEventListener("click", () => { if (runAbort) runAbort.abort(); });
   $("scenario").addEventListener("input", scheduleLive);
   $("scenario").addEventListener("change", (ev) => { if (ev.target.id !== "live") scheduleLive(); });
   $("scrub").addEventListener("input", () => state.view.seek(Number($("scrub").value)));
@@ -511,13 +552,20 @@ async function main() {
 
   const start = fromHash();
   const doc = start ? (start.scenario || start) : (presets.programming_exercise ? presets.programming_exercise.scenario : null);
-  let loaded = false;
+  const presetName = start ? new URLSearchParams(location.hash.slice(1)).get("preset") : (doc ? "programming_exercise" : null);
+  let loaded = false, shared = false;
   if (doc) {
-    try { loadScenario(doc); loaded = true; } catch (err) {
+    try {
+      loadScenario(doc);
+      loaded = true;
+      shared = Boolean(start) && !presetName;
+      if (presetName && presets[presetName]) $("preset").value = presetName;
+    } catch (err) {
       $("form-error").textContent = `This scenario cannot be shown: ${err.message}`;
       $("form-error").hidden = false;
       if (presets.programming_exercise && doc !== presets.programming_exercise.scenario) {
         loadScenario(presets.programming_exercise.scenario);
+        $("preset").value = "programming_exercise";
         loaded = true;
       }
     }
@@ -525,6 +573,8 @@ async function main() {
   if (!loaded) { buildModelForms(); buildControllerForm(); buildTrajectoryForm(); buildFixedForms(); wireFixed(); refreshScene(); }
   requestAnimationFrame(tick);
   document.body.dataset.ready = "1";
+  // a shared link opens on its run, not on empty plots (a preset link waits for Run: it is a starting point)
+  if (shared) $("scenario").requestSubmit();
 }
 
 window.addEventListener("load", () => main().catch((err) => {

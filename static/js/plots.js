@@ -37,9 +37,11 @@ export function drawRuns(B, A) {
   const aStyle = { width: 1.3, dash: "dot" };
   const withA = (fn) => (A ? fn(A.response, "A ") : []);
 
-  // errors against the ideal response of eq. 10.17
+  // errors against the ideal response of eq. 10.17 (only runs of the servo-gain laws have one)
   let err = lines(t, B.response.error, names, {}, `${tagB}e `);
   if (B.response.ideal_error) err = err.concat(lines(t, B.response.ideal_error.error, names, { dash: "dash", width: 1.5 }, "ideal "));
+  const errTitle = document.getElementById("h-err");
+  if (errTitle) errTitle.textContent = B.response.ideal_error ? "Joint errors and the ideal response of eq. 10.17 (dashed)" : "Joint errors";
   err = err.concat(withA((r, p) => lines(r.t, r.error, names, aStyle, `${p}e `)));
   P.react("plot-error", err, layout(`error [${unit}]`), CONFIG);
 
@@ -65,7 +67,7 @@ export function drawRuns(B, A) {
     const pos = (v) => v.map((x) => (x !== null && x > 0 ? x : null));
     const lv = [{ x: t, y: pos(B.response.lyapunov.v), type: "scatter", mode: "lines", name: `${tagB}v(t)`, line: { color: COLORS[0], width: 2 } }];
     if (A && A.response.lyapunov) lv.push({ x: A.response.t, y: pos(A.response.lyapunov.v), type: "scatter", mode: "lines", name: "A v(t)", line: { color: COLORS[1], ...aStyle } });
-    P.react("plot-lyap", lv, layout("v [J]", { yaxis: { type: "log", title: { text: "v [J]" } } }), CONFIG);
+    P.react("plot-lyap", lv, layout("v [J]", { yaxis: { type: "log", exponentformat: "power", title: { text: "v [J]" } } }), CONFIG);
   } else {
     box.hidden = true;
   }
@@ -85,7 +87,45 @@ export function drawRuns(B, A) {
   } else if (abox) {
     abox.hidden = true;
   }
+  drawPhase(B, A, names, unit);
   lastCursor = null;
+}
+
+/** d/dt of each column of a row-major series at the times t (central differences, one-sided at the ends). */
+export function derivative(t, rows) {
+  return columns(rows).map((y) => y.map((_, i) => {
+    const a = Math.max(0, i - 1), b = Math.min(y.length - 1, i + 1);
+    return b > a && y[a] !== null && y[b] !== null ? (y[b] - y[a]) / (t[b] - t[a]) : null;
+  }));
+}
+
+/**
+ * The phase portrait: e against e_dot per joint (the state plane of a one-joint plant), the ideal response of
+ * eq. 10.17 dashed, and for the PD + gravity regulator of one joint the level sets of v (eq. 10.47) beneath:
+ * each trajectory crosses them inwards, which is Section 10.6's argument (v never increases, eq. 10.48).
+ */
+export function drawPhase(B, A, names, unit) {
+  const P = window.Plotly;
+  const gd = document.getElementById("plot-phase");
+  if (!gd) return;
+  const r = B.response, traces = [];
+  const plane = r.lyapunov && r.lyapunov.plane;
+  if (plane) traces.push({ type: "contour", x: plane.e, y: plane.e_dot, z: plane.v, name: "level sets of v", showscale: false,
+    ncontours: 14, contours: { coloring: "lines", showlabels: false }, line: { width: 1 },
+    colorscale: [[0, "#c9d3df"], [1, "#7a8797"]], hoverinfo: "skip", showlegend: true });
+  const phase = (resp, style, prefix) => {
+    const e = columns(resp.error), ed = derivative(resp.t, resp.error);
+    return e.map((x, j) => ({ x, y: ed[j], type: "scatter", mode: "lines", name: `${prefix}${names[j] || `#${j + 1}`}`,
+      line: { color: COLORS[j % COLORS.length], width: 2, ...style } }));
+  };
+  traces.push(...phase(r, {}, A ? "B " : ""));
+  if (r.ideal_error) traces.push(...phase({ t: r.t, error: r.ideal_error.error }, { dash: "dash", width: 1.5 }, "ideal "));
+  if (A) traces.push(...phase(A.response, { width: 1.3, dash: "dot" }, "A "));
+  const lay = layout(`e_dot [${unit}/s]`, { xaxis: { title: { text: `e [${unit}]`, standoff: 4 }, zeroline: true } });
+  P.react(gd, traces, lay, CONFIG);
+  const note = document.getElementById("phase-note");
+  if (note) note.textContent = plane ? "Grey: level sets of v = 1/2 M e_dot^2 + 1/2 kp e^2 (eq. 10.47); the run crosses them inwards."
+    : (r.lyapunov ? "Level sets of v are drawn for one-joint plants." : "");
 }
 
 /** The plots that share the time axis (the linked cursor is drawn on each). */

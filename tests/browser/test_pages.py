@@ -119,6 +119,10 @@ def test_playground_run_compare_share(page, server, artifacts, browser):
     _open_playground(other, shared)
     scenario_b = json.loads(other.evaluate("JSON.stringify(window.lab.buildScenario())"))
     assert scenario_b == scenario_a
+    # ... and runs it: the plots are not left empty ("No run yet")
+    wait_js(other, "Number(document.body.dataset.runs || 0) >= 1", timeout=RUN_TIMEOUT_MS)
+    assert other.evaluate("document.getElementById('plot-error').data.length") >= 3
+    assert other.input_value("#preset") == ""  # a shared scenario is not a preset
     other.close()
 
     assert not page.console_errors, page.console_errors
@@ -163,7 +167,7 @@ def test_playground_adaptive_estimates_cursor_and_damping_map(page, server, arti
            "trajectory": {"type": "sinusoid", "offset": [0.3, -0.5], "amplitude": [0.5, 0.4], "frequency": 0.5},
            "duration": 2.0, "servo_rate": 1000}
     _open_playground(page, f"{server}/playground#s={_share_hash(doc)}")
-    _run(page, 1)
+    wait_js(page, "Number(document.body.dataset.runs || 0) >= 1", timeout=RUN_TIMEOUT_MS)  # a shared link runs
     # the estimates are plotted with the regressor's parameter names
     page.wait_for_selector("#adapt-box:not([hidden])")
     names = page.evaluate("document.getElementById('plot-adapt').data.map(d => d.name)")
@@ -237,3 +241,65 @@ def test_playground_live_mode_asks_only_for_what_it_shows(page, server):
     wait_js(page, "window.lab.animStale === false", timeout=30_000)
     assert len(anims) == 2
     assert not page.console_errors, page.console_errors
+
+
+def test_live_tuning_after_one_run_sliders_cancel_and_the_phase_portrait(page, server, artifacts):
+    """Issue 19: after one cheap run, changing Kv re-simulates by itself (no click) within 3 s; the gains have
+    sliders; a run can be cancelled; the phase portrait (e against e_dot) is drawn with the ideal response."""
+    _open_playground(page, f"{server}/playground#preset=programming_exercise")
+    assert page.input_value("#preset") == "programming_exercise"  # the preset box says what is loaded
+    _run(page, 1)
+    assert page.is_checked("#live"), page.inner_text("#status")  # switched on by the cheap run
+    assert "Simulating" not in page.inner_text("#status")  # the clock stopped writing when the run came back
+    phase = page.evaluate("document.getElementById('plot-phase').data.map(d => [d.name, d.x.length])")
+    assert sum(1 for n, k in phase if n.startswith("ideal ") and k > 100) == 3, phase
+    assert sum(1 for n, k in phase if not n.startswith("ideal ") and k > 100) == 3, phase
+    # Kv through its slider: the field follows, and a live run follows without a click
+    slider = page.locator("[data-field='controller.params.kv'] input[type=range]")
+    assert slider.count() == 1 and float(slider.get_attribute("max")) >= 4 * 20
+    before = int(page.evaluate("Number(document.body.dataset.liveRuns || 0)"))
+    slider.evaluate("s => { s.value = '8'; s.dispatchEvent(new Event('input', {bubbles: true})); }")
+    assert page.input_value("[data-path='controller.params.kv']") == "8"
+    wait_js(page, f"Number(document.body.dataset.liveRuns || 0) > {before}", timeout=3_000)
+    wait_js(page, "window.lab.runs.B.scenario.controller.params.kv === 8", timeout=3_000)
+    # the underdamped run (kv 8 < 2 sqrt(100)) overshoots: its error changes sign, as the ideal one does
+    e = page.evaluate("window.lab.runs.B.response.error.map(r => r[0])")
+    assert min(e) < 0 < max(e), (min(e), max(e))
+    painted(page)
+    page.screenshot(path=str(artifacts / "playground-live-1280.png"), full_page=True)
+    # Cancel: a run that does not come back (the test holds the request: however fast the server, the page
+    # must give the user a way out) is stopped from the page, which is usable again at once
+    page.uncheck("#live")
+    held: list = []
+    page.route("**/api/simulations?*", lambda route: held.append(route))  # never answered
+    try:
+        page.click("#run")
+        page.wait_for_selector("#cancel:not([hidden])", timeout=10_000)
+        wait_js(page, "document.getElementById('status').textContent.includes('Simulating')", timeout=10_000)
+        page.click("#cancel")
+        wait_js(page, "document.getElementById('status').textContent.includes('Cancelled')", timeout=10_000)
+        assert page.is_hidden("#cancel") and not page.is_disabled("#run") and held
+    finally:
+        page.unroute("**/api/simulations?*")
+    assert not page.is_checked("#live")  # turned off by the user: the next runs leave it off
+    page.set_viewport_size({"width": 390, "height": 844})
+    painted(page)
+    page.screenshot(path=str(artifacts / "playground-live-390.png"), full_page=True)
+
+
+def test_pd_gravity_phase_portrait_shows_the_level_sets_of_v(page, server, artifacts):
+    """Section 10.6: for the PD + gravity regulator of one joint the phase portrait has the level sets of
+    v (eq. 10.47) under the run, which crosses them inwards."""
+    doc = {"model": {"name": "one_link_arm"}, "controller": {"name": "pd_gravity", "params": {"kp": 50, "kd": 4}},
+           "trajectory": {"type": "setpoint", "q": [0.8]}, "initial_state": {"q": [0.0]}, "duration": 4.0}
+    _open_playground(page, f"{server}/playground#s={_share_hash(doc)}")
+    wait_js(page, "Number(document.body.dataset.runs || 0) >= 1", timeout=RUN_TIMEOUT_MS)
+    kinds = page.evaluate("document.getElementById('plot-phase').data.map(d => d.type)")
+    assert kinds[0] == "contour" and kinds.count("scatter") >= 1, kinds
+    z = page.evaluate("document.getElementById('plot-phase').data[0].z")
+    assert len(z) == 41 and len(z[0]) == 41 and min(min(r) for r in z) >= 0
+    assert "level sets" in page.inner_text("#phase-note")
+    ticks = page.evaluate("document.getElementById('plot-lyap').layout.yaxis.exponentformat")
+    assert ticks == "power"  # 10^-6 on the log axis, not "1µ"
+    painted(page)
+    page.screenshot(path=str(artifacts / "playground-phase-pd-gravity-1280.png"), full_page=True)
