@@ -317,7 +317,7 @@ def test_the_models_and_the_head_migration_agree(backend):
     """``alembic check``: autogenerate finds nothing to do between the models and a database at head.
 
     Fails when a model changes without a migration: ``python -m app db revision -m "what changed"``
-    writes it (docs/operations.md)."""
+    writes it (docs/course-operations.md, "Upgrading the database")."""
     store = Store(*backend)
     store.create_all()
     assert migrate.model_differences(store) == []
