@@ -18,6 +18,7 @@ from fastapi_offline import FastAPIOffline
 
 from app.api.errors import install_error_handlers
 from app.api.exercise_routes import install_course
+from app.api.lti_routes import install_lti
 from app.api.middleware import BodyGuard, SecurityHeaders
 from app.api.pages import install_pages
 from app.api.routes import router
@@ -68,9 +69,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 refusal["line"] = f"cannot start: {exc}"
                 raise
             course.start(services.store, services.executor)
+            lti.start()  # the score passback worker, and its hook on recorded submissions
             try:
                 yield
             finally:
+                lti.stop()
                 course.stop()
                 services.stop()
         finally:
@@ -86,6 +89,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app)
     app.include_router(router)
     course = install_course(app, settings)
+    lti = install_lti(app, course)
     install_pages(app)
     # Compressed answers for clients that ask (every browser): plotly's bundle is 4.8 MB, 1.6 MB gzipped,
     # which matters on a classroom's shared Wi-Fi; level 3 costs a 150 kB simulation response 3.5 ms

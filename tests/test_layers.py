@@ -15,7 +15,7 @@ APP = Path(__file__).resolve().parents[1] / "app"
 
 #: Rank of each top-level part of app/: a module may import parts of a lower rank only.
 RANK = {"registry": 0, "spreadsheet": 0, "arms": 0.5, "dynamics": 1, "control": 2, "sim": 3, "analysis": 4, "sandbox": 5, "grading": 6,
-        "settings": 4.5, "store": 7, "jobs": 8, "course": 9, "viz": 10, "api": 11, "main": 12, "cli": 13,
+        "settings": 4.5, "store": 7, "jobs": 8, "course": 9, "lti": 9.5, "viz": 10, "api": 11, "main": 12, "cli": 13,
         "__main__": 14}
 #: The numerical layers: no printing (output belongs to the layers that talk to people).
 PURE = {"arms", "dynamics", "control", "sim", "analysis"}
