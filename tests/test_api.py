@@ -384,3 +384,20 @@ def test_cli_serves_with_no_subcommand(tmp_path):
     finally:
         proc.terminate()
         proc.wait(20)
+
+
+def test_unknown_urls_a_page_for_people_json_for_the_api(client):
+    # a browser (Accept: text/html) gets a page with the way back; the API's paths and a client that
+    # asks for JSON get the API's body; both are 404
+    page = client.get("/no/such/page", headers={"accept": "text/html,application/xhtml+xml,*/*;q=0.8"})
+    assert page.status_code == 404 and page.headers["content-type"].startswith("text/html")
+    assert "Page not found" in page.text and 'href="/playground"' in page.text
+    for path in ("/api/no-such-endpoint", "/api/exercises/x/y/z"):
+        r = client.get(path, headers={"accept": "text/html"})
+        assert r.status_code == 404 and r.headers["content-type"].startswith("application/json"), path
+        assert set(r.json()) >= {"message", "detail"}
+    r = client.get("/no/such/page", headers={"accept": "application/json"})
+    assert r.status_code == 404 and r.json()["message"]
+    # an error raised by an endpoint keeps its own message
+    r = client.get("/api/jobs/nope")
+    assert r.status_code == 404 and "nope" in r.json()["message"]

@@ -26,12 +26,12 @@ from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import numpy as np
-from fastapi import APIRouter, FastAPI
-from fastapi.responses import FileResponse, HTMLResponse, Response
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from app.api.errors import ApiError, clean_msg
+from app.api.errors import ApiError, clean_msg, error_body
 from app.arms.base import DynamicsError
 from app.sim.scenario import ModelSpec
 
@@ -496,3 +496,27 @@ def install_pages(app: FastAPI) -> None:
     app.include_router(router)
     if STATIC_DIR.is_dir():
         app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.add_exception_handler(404, _not_found)
+
+
+#: Paths whose 404 is always the API's JSON body (scripts and the platform's calls, not people).
+_JSON_PREFIXES = ("/api/", "/lti/", "/openapi.json")
+
+
+def _wants_page(request: Request) -> bool:
+    """A person's browser asking for a page: not an API path, and the request does not prefer JSON."""
+    path = request.url.path
+    if path == "/api" or path.startswith(_JSON_PREFIXES):
+        return False
+    accept = request.headers.get("accept", "")
+    return "text/html" in accept or "application/json" not in accept
+
+
+async def _not_found(request: Request, exc: Exception) -> Response:
+    """404: a page with the way back for people, the API's ``{"message", "detail"}`` body for ``/api``."""
+    detail = getattr(exc, "detail", None)
+    if _wants_page(request) and (STATIC_DIR / "404.html").is_file():
+        return HTMLResponse((STATIC_DIR / "404.html").read_text(encoding="utf-8"), status_code=404,
+                            headers=_NO_CACHE)
+    return JSONResponse(status_code=404, content=error_body(detail if isinstance(detail, str) else "Not Found"),
+                        headers=getattr(exc, "headers", None))
