@@ -504,6 +504,7 @@ def test_gradebook_csv_cell_by_cell(course, roster):
         for aid, (a, counts, per_day, max_days) in policy.items():
             due = _due(a)
             raw = pen = mx = 0.0
+            handed_in = False
             for ex in a["exercises"]:
                 mine = [x for x in subs if x["exercise_id"] == ex]
                 scored = []
@@ -519,18 +520,22 @@ def test_gradebook_csv_cell_by_cell(course, roster):
                     p = min(report_score, per_day * days * report_max)
                     assert x["penalty"] == pytest.approx(p)
                     scored.append((at, report_score, p, report_max))
-                if not scored:
+                if not scored:  # nothing handed in: a blank cell (as Gradescope and PrairieLearn), not 0
                     mx += load_exercise(ex).max_score
-                    row_ex = 0.0
-                else:
-                    pick = max(scored) if counts == "last" else max(scored, key=lambda t: (t[1] - t[2], -t[0]))
-                    raw, pen, mx = raw + pick[1], pen + pick[2], mx + pick[3]
-                    row_ex = max(0.0, pick[1] - pick[2])
+                    assert row[ex] == "", (sid, ex, row[ex])
+                    continue
+                handed_in = True
+                pick = max(scored) if counts == "last" else max(scored, key=lambda t: (t[1] - t[2], -t[0]))
+                raw, pen, mx = raw + pick[1], pen + pick[2], mx + pick[3]
+                row_ex = max(0.0, pick[1] - pick[2])
                 assert float(row[ex]) == pytest.approx(row_ex), (sid, ex)
                 total += row_ex
-            assert float(row[f"{aid}:raw_score"]) == pytest.approx(raw), (sid, aid)
-            assert float(row[f"{aid}:late_submission_penalty"]) == pytest.approx(pen), (sid, aid)
-            assert float(row[f"{aid}:score"]) == pytest.approx(max(0.0, raw - pen)), (sid, aid)
+            if not handed_in:
+                assert [row[f"{aid}:{k}"] for k in ("raw_score", "late_submission_penalty", "score")] == [""] * 3
+            else:
+                assert float(row[f"{aid}:raw_score"]) == pytest.approx(raw), (sid, aid)
+                assert float(row[f"{aid}:late_submission_penalty"]) == pytest.approx(pen), (sid, aid)
+                assert float(row[f"{aid}:score"]) == pytest.approx(max(0.0, raw - pen)), (sid, aid)
             assert float(row[f"{aid}:max_score"]) == pytest.approx(mx), (sid, aid)
         assert float(row["total"]) == pytest.approx(total)
     # spot values: s1 hw1 = EX late half a day (12 - 1.2 = 10.8 > 6) + EX2 0.75 x 14 = 10.5 on time
@@ -544,6 +549,15 @@ def test_gradebook_csv_cell_by_cell(course, roster):
     s1row = next(r for r in lines[1:] if r[0] == "s1")
     assert s1row[4:] == ["7.0", "7.0", "0.0", "14.0"]  # last counts: 7 raw, 3 days x 0.25 x 14 capped at 7
     assert inst.get("/api/instructor/gradebook.csv?assignment=nope").status_code == 404
+    # s3 handed in nothing: blank scores in the assignment's file too, its max_score kept
+    s3row = next(r for r in lines[1:] if r[0] == "s3")
+    assert s3row[4:] == ["", "", "", "14.0"]
+    assert float(rows["s3"]["total"]) == 0.0
+    # the page's headers: readable, with points
+    labels = inst.get("/api/instructor/gradebook").json()["labels"]
+    assert labels[EX] == f"Ex. {load_exercise(EX).meta.number} ({load_exercise(EX).max_score:g} pts)"
+    assert labels["hw2:score"] == "Homework 2 – score (14 pts)" and labels["total"] == "Total"
+    assert labels["hw1:late_submission_penalty"].endswith("late penalty")
 
 
 def test_exports_and_instructor_views(course, roster):

@@ -19,10 +19,20 @@ from app.grading.export import GRADEBOOK_FIELDS, write_gradebook
 from app.spreadsheet import write_csv
 from app.store.course_models import AssignmentRow, StudentRow, SubmissionRow
 
-__all__ = ["GradebookService"]
+__all__ = ["GradebookService", "counted_submission", "FIELD_LABELS"]
+
+#: Readable names of the per-assignment columns (:data:`GRADEBOOK_FIELDS` after the first four).
+FIELD_LABELS = {"raw_score": "raw score", "late_submission_penalty": "late penalty", "score": "score",
+                "max_score": "max score"}
 
 
-def _counted(subs: list[Any], a: Optional[AssignmentRow]) -> Optional[tuple[Any, float]]:
+def _points(x: float) -> str:
+    """``12 pts`` (``12.5 pts``; ``1 pt``)."""
+    text = f"{x:g}"
+    return f"{text} pt" if text == "1" else f"{text} pts"
+
+
+def counted_submission(subs: list[Any], a: Optional[AssignmentRow]) -> Optional[tuple[Any, float]]:
     """The submission that counts (best or last under ``a``) and its penalty; None if there is none."""
     if not subs:
         return None
@@ -49,8 +59,14 @@ class GradebookService:
         self.jobs = jobs
 
     def table(self) -> dict[str, Any]:
-        """``{"columns", "rows"}``: one row per student: per assignment raw_score, late_submission_penalty,
-        score, max_score; per exercise the counted score; and the total."""
+        """``{"columns", "labels", "rows"}``: one row per student: per assignment raw_score,
+        late_submission_penalty, score, max_score; per exercise the counted score; and the total.
+
+        A cell with nothing submitted is None (blank in the CSV, as Gradescope and PrairieLearn leave it), not 0:
+        an exercise nobody handed in, and an assignment's scores when none of its exercises was handed in (its
+        max_score stays). ``labels`` gives each column a header for people ("HW 1 – score (26 pts)",
+        "Ex. 10.10 (12 pts)"); the CSV keeps the column names, which imports key on.
+        """
         self.jobs.sync_jobs()
         with self.ctx.db()() as s:
             assignments = assignments_in(s)
@@ -60,7 +76,8 @@ class GradebookService:
             for r in s.execute(select(SubmissionRow.id, SubmissionRow.student_id, SubmissionRow.exercise_id,
                                       SubmissionRow.submitted_at, SubmissionRow.score, SubmissionRow.max_score)):
                 subs.setdefault((r.student_id, r.exercise_id), []).append(r)
-        max_of = {e: load_exercise(e).max_score for e in list_exercises()}
+        known = {e: load_exercise(e) for e in list_exercises()}
+        max_of = {e: ex.max_score for e, ex in known.items()}
         exercises: list[str] = []
         for a in assignments:
             exercises += [e for e in a.exercises if e not in exercises]
@@ -71,9 +88,20 @@ class GradebookService:
                 primary.setdefault(e, a)
         ids = sorted(set(students) | {sid for sid, _ in subs})
         columns = list(GRADEBOOK_FIELDS[:4])
+        labels = {"student_id": "Student", "last_name": "Last name", "first_name": "First name", "email": "Email"}
         for a in assignments:
-            columns += [f"{a.id}:{f}" for f in GRADEBOOK_FIELDS[4:]]
+            pts = _points(sum(max_of.get(e, 0.0) for e in a.exercises))
+            for f in GRADEBOOK_FIELDS[4:]:
+                columns.append(f"{a.id}:{f}")
+                labels[f"{a.id}:{f}"] = f"{a.title or a.id} – {FIELD_LABELS.get(f, f)}" + (
+                    f" ({pts})" if f == "score" else "")
         columns += exercises + ["total"]
+        for e in exercises:
+            ex = known.get(e)
+            name = (f"Ex. {ex.meta.number}" if ex is not None and ex.meta.number
+                    else ex.meta.title if ex is not None else e)
+            labels[e] = f"{name} ({_points(max_of[e])})" if e in max_of else name
+        labels["total"] = "Total"
         rows = []
         for sid in ids:
             st = students.get(sid)
@@ -81,25 +109,27 @@ class GradebookService:
                                    "first_name": st.first_name if st else "", "email": st.email if st else ""}
             for a in assignments:
                 raw = pen = mx = 0.0
+                handed_in = False
                 for e in a.exercises:
-                    got = _counted(subs.get((sid, e), []), a)
+                    got = counted_submission(subs.get((sid, e), []), a)
                     if got is None:
                         mx += max_of.get(e, 0.0)
                     else:
+                        handed_in = True
                         raw, pen, mx = raw + got[0].score, pen + got[1], mx + got[0].max_score
-                row[f"{a.id}:raw_score"] = round(raw, 6)
-                row[f"{a.id}:late_submission_penalty"] = round(pen, 6)
-                row[f"{a.id}:score"] = round(max(0.0, raw - pen), 6)
+                row[f"{a.id}:raw_score"] = round(raw, 6) if handed_in else None
+                row[f"{a.id}:late_submission_penalty"] = round(pen, 6) if handed_in else None
+                row[f"{a.id}:score"] = round(max(0.0, raw - pen), 6) if handed_in else None
                 row[f"{a.id}:max_score"] = round(mx, 6)
             total = 0.0
             for e in exercises:
-                got = _counted(subs.get((sid, e), []), primary.get(e))
-                val = 0.0 if got is None else round(max(0.0, got[0].score - got[1]), 6)
+                got = counted_submission(subs.get((sid, e), []), primary.get(e))
+                val = None if got is None else round(max(0.0, got[0].score - got[1]), 6)
                 row[e] = val
-                total += val
+                total += val or 0.0
             row["total"] = round(total, 6)
             rows.append(row)
-        return {"columns": columns, "rows": rows}
+        return {"columns": columns, "labels": labels, "rows": rows}
 
     def csv(self, assignment_id: Optional[str] = None) -> str:
         """The gradebook as CSV; with ``assignment_id`` exactly the columns of :data:`GRADEBOOK_FIELDS`."""

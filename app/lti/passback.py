@@ -39,7 +39,7 @@ from sqlalchemy import select, update
 
 from app.course.assignments import assignment_of
 from app.course.context import CourseContext, iso_utc, not_found
-from app.course.gradebook import _counted
+from app.course.gradebook import counted_submission
 from app.grading import ExerciseNotFound, load_exercise
 from app.lti.claims import CLIENT_ASSERTION_TYPE, SCOPE_SCORE, SCORE_MEDIA_TYPE
 from app.lti.keys import ALGORITHM, ToolKeys
@@ -154,7 +154,7 @@ def counted_score(s: Any, student_id: str, kind: Optional[str], target_id: Optio
     never below 0) and its maximum.
     """
     if kind == "exercise" and target_id:
-        got = _counted(_subs(s, student_id, target_id), assignment_of(s, target_id))
+        got = counted_submission(_subs(s, student_id, target_id), assignment_of(s, target_id))
         if got is None:
             return None
         return round(max(0.0, got[0].score - got[1]), 6), float(got[0].max_score)
@@ -165,7 +165,7 @@ def counted_score(s: Any, student_id: str, kind: Optional[str], target_id: Optio
         raw = pen = mx = 0.0
         found = False
         for e in a.exercises or []:
-            got = _counted(_subs(s, student_id, e), a)
+            got = counted_submission(_subs(s, student_id, e), a)
             if got is None:
                 mx += _max_of(e)
             else:

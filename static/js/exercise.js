@@ -47,11 +47,7 @@ function showExercise(ex) {
     ? `Plus ${hidden.count} hidden check${hidden.count === 1 ? "" : "s"} (${pts(hidden.points)} points), graded when you submit; their details are not shown.`
     : "";
   $("checks-box").hidden = false;
-  const a = ex.assignment;
-  if (a) {
-    const left = a.submissions_left === null || a.submissions_left === undefined ? "no limit on submissions" : `${a.submissions_left} submission${a.submissions_left === 1 ? "" : "s"} left`;
-    $("assignment").textContent = `Assignment "${a.title}": due ${fmtDate(a.due_at)}; ${left}.`;
-  }
+  showAssignment(ex.assignment);
   $("code-box").hidden = false;
   const saved = localStorage.getItem(storeKey);
   let saveTimer = null;
@@ -160,6 +156,21 @@ async function queued(url, source) {
   }
 }
 
+/** The assignment line: due date and submissions left (null: no assignment holds this exercise). */
+function showAssignment(a) {
+  if (!a) return;
+  const left = a.submissions_left === null || a.submissions_left === undefined ? "no limit on submissions" : `${a.submissions_left} submission${a.submissions_left === 1 ? "" : "s"} left`;
+  $("assignment").textContent = `Assignment "${a.title}": due ${fmtDate(a.due_at)}; ${left}.`;
+}
+
+/** After a submission (or a refusal): the server's count of submissions left, without a reload. */
+async function refreshAssignment() {
+  try {
+    const ex = await getJSON(`/api/exercises/${encodeURIComponent(exerciseId)}`);
+    showAssignment(ex.assignment);
+  } catch { /* the line stays as it was; the next page load corrects it */ }
+}
+
 function showActionError(html) {
   const box = $("action-error");
   box.replaceChildren(...html);
@@ -196,8 +207,9 @@ async function grade(mode) {
     if (note) $("report").prepend(el("p", { class: "muted small", id: "grading-note" }, `Time limit: ${note}.`));
     $("status").className = "status ok";
     $("status").textContent = mode === "run" ? "Visible checks done (not recorded)." : "Submitted and graded.";
-    if (mode === "submit") loadSubmissions();
+    if (mode === "submit") { loadSubmissions(); refreshAssignment(); }
   } catch (err) {
+    if (mode === "submit") refreshAssignment();
     $("status").className = "status error";
     $("status").textContent = "";
     if (err instanceof ApiError && err.status === 401) {

@@ -34,12 +34,16 @@ function clearErrors(form) {
 }
 
 /** A table from {columns, rows}, rows being objects or arrays. */
-function table(columns, rows, label) {
+/** A table of ``rows`` (objects or arrays) under ``columns``; ``opts.labels`` maps a column to its header
+ * (the column's own name stays as the header's tooltip); ``opts.blank`` is shown for a null cell. */
+function table(columns, rows, label, opts = {}) {
   const cell = (r, c, j) => (Array.isArray(r) ? r[j] : r[c]);
+  const labels = opts.labels || {};
   return el("table", { class: "grid", "aria-label": label },
-    el("thead", {}, el("tr", {}, ...columns.map((c) => el("th", { scope: "col" }, c)))),
+    el("thead", {}, el("tr", {}, ...columns.map((c) => el("th", { scope: "col", title: labels[c] ? c : null }, labels[c] || c)))),
     el("tbody", {}, ...rows.map((r) => el("tr", {}, ...columns.map((c, j) => {
       const v = cell(r, c, j);
+      if ((v === null || v === undefined) && opts.blank) return el("td", { class: "num blank", title: "nothing submitted" }, opts.blank);
       return el("td", { class: typeof v === "number" ? "num" : null }, num(v));
     })))));
 }
@@ -144,7 +148,7 @@ async function loadGradebook() {
   try {
     const g = await getJSON("/api/instructor/gradebook");
     const cols = g.columns || (g.rows && g.rows[0] && !Array.isArray(g.rows[0]) ? Object.keys(g.rows[0]) : []);
-    $("grades").replaceChildren(g.rows && g.rows.length ? table(cols, g.rows, "gradebook") : el("p", { class: "muted" }, "No students or grades yet."));
+    $("grades").replaceChildren(g.rows && g.rows.length ? table(cols, g.rows, "gradebook", { labels: g.labels, blank: "—" }) : el("p", { class: "muted" }, "No students or grades yet."));
     $("grades-status").textContent = `${(g.rows || []).length} row${(g.rows || []).length === 1 ? "" : "s"}.`;
   } catch (err) {
     $("grades-status").textContent = "";
@@ -317,7 +321,7 @@ async function createAssignment(ev) {
   const v = (id) => $(id).value.trim();
   const intOrNull = (id) => (v(id) === "" ? null : Number(v(id)));
   const due = v("a-due_at");
-  const body = { id: v("a-id"), title: v("a-title"), exercises: [...$("a-exercises").selectedOptions].map((o) => o.value),
+  const body = { id: v("a-id"), title: v("a-title"), exercises: [...$("a-exercises").querySelectorAll("input[type=checkbox]:checked")].map((o) => o.value),
                  due_at: due ? new Date(due).toISOString() : "", counts: $("a-counts").value,
                  late_policy: { per_day: Number(v("a-per_day") || 0), max_days: intOrNull("a-max_days") },
                  submission_limit: intOrNull("a-submission_limit") };
@@ -331,6 +335,7 @@ async function createAssignment(ev) {
   try {
     await request("POST", "/api/instructor/assignments", body);
     $("assign-status").textContent = `Assignment ${body.id} created.`;
+    $("assign-form").reset();  // ready for the next one (the choices of Counts and the exercises cleared too)
     await Promise.all([loadAssignments(), loadGradebook()]);
   } catch (err) {
     let shown = false;
@@ -384,7 +389,8 @@ async function start(me) {
     $("batch-exercise").replaceChildren(el("option", { value: "" }, "(from the file names)"),
       ...items.map((x) => el("option", { value: x.id }, `${x.number}: ${x.title}`)));
     const opts = () => items.map((x) => el("option", { value: x.id }, `${x.number}: ${x.title}`));
-    $("a-exercises").replaceChildren(...opts());
+    $("a-exercises").replaceChildren(...items.map((x) => el("label", { class: "check-item" },
+      el("input", { type: "checkbox", value: x.id, name: "a-exercises" }), ` ${x.number}: ${x.title}`)));
     $("sim-exercise").replaceChildren(el("option", { value: "" }, "(choose an exercise)"), ...opts());
   } catch { /* the file names then have to say */ }
   await Promise.all([loadRoster(), loadGradebook(), loadAssignments()]);

@@ -13,8 +13,9 @@ export function columns(rows) {
 }
 
 function layout(ytitle, extra = {}) {
-  // the legend goes below the x-axis title (yanchor top at -0.3 of the plot area) so the two never overlap
-  return { margin: { l: 56, r: 12, t: 8, b: 44 }, xaxis: { title: { text: "t [s]", standoff: 4 }, zeroline: false },
+  // t: 30 leaves plotly's toolbar (shown on hover, top right) a band of its own above the plot, off the curves and
+  // the colour bar; the legend goes below the x-axis title (yanchor top at -0.3 of the plot area) so the two never overlap
+  return { margin: { l: 56, r: 12, t: 30, b: 44 }, xaxis: { title: { text: "t [s]", standoff: 4 }, zeroline: false },
            yaxis: { title: { text: ytitle }, zeroline: true }, legend: { orientation: "h", y: -0.3, yanchor: "top", font: { size: 11 } },
            font: { family: "system-ui, sans-serif", size: 12, color: "#1d2430" }, paper_bgcolor: "#fff", plot_bgcolor: "#fbfcfd",
            ...extra };

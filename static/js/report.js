@@ -49,7 +49,7 @@ export function plotFigure(plot) {
   // (its sample line plus ~6.2 px a character) across ~560 px
   const widest = Math.max(0, ...traces.map((tr) => 44 + 6.2 * tr.name.length));
   const rows = traces.length ? Math.ceil(traces.length / Math.max(1, Math.floor(560 / widest))) : 0;
-  const layout = { margin: { l: 56, r: 10, t: 8, b: 52 + 20 * rows }, height: 230 + 20 * rows,
+  const layout = { margin: { l: 56, r: 10, t: 30, b: 52 + 20 * rows }, height: 252 + 20 * rows,
     xaxis: { title: { text: plot.x_label || "t [s]", standoff: 4 }, zeroline: false },
     yaxis: { title: { text: plot.y_label || "" } },
     legend: { orientation: "h", y: -0.26, yanchor: "top", font: { size: 11 } },

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 import time
 import zipfile
 from pathlib import Path
@@ -225,10 +226,10 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
 
     # roster import: the access codes are shown once, with sign-in links
     page.fill("#roster-text", "student_id,last_name,first_name,email\nb201,Hopper,Grace,grace@example.edu\n"
-                              "b202,Noether,Emmy,emmy@example.edu\n")
+                              "b202,Noether,Emmy,emmy@example.edu\nb203,Hamilton,Margaret,margaret@example.edu\n")
     page.click("#roster-btn")
     page.wait_for_selector("#codes-table tbody tr")
-    assert page.locator("#codes-table tbody tr").count() == 2
+    assert page.locator("#codes-table tbody tr").count() == 3  # b203 hands nothing in: a blank gradebook cell
     assert page.locator("#codes-table a[href*='/signin#student=b201&code=']").count() == 1
     page.screenshot(path=str(artifacts / "instructor-roster-1280.png"), full_page=True)
 
@@ -257,12 +258,13 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
     assert {"b201", "b202"} <= set(by_id)
     assert float(by_id["b201"][EXERCISE]) == 12.0
     assert float(by_id["b202"][EXERCISE]) < 12.0
+    assert by_id["b203"][EXERCISE] == ""  # not submitted: blank, as Gradescope and PrairieLearn leave it
 
     # an assignment: a missing due date is reported next to its field; then created, with its own CSV
     page.click("#assign-details summary")
     page.fill("#a-id", "hw1")
     page.fill("#a-title", "Homework 1")
-    page.select_option("#a-exercises", [EXERCISE])
+    page.check(f"#a-exercises input[value='{EXERCISE}']")  # checkboxes, not a Ctrl/Shift multi-select
     page.fill("#a-submission_limit", "5")
     page.click("#assign-btn")
     assert "due date" in page.inner_text("#err-a-due_at")
@@ -274,7 +276,20 @@ def test_instructor_roster_batch_gradebook_csv(page, server, instructor_token, a
     page.fill("#a-per_day", "0.1")
     page.click("#assign-btn")
     page.wait_for_selector("[data-assignment='hw1']")
-    wait_js(page, "document.querySelector('#grades table thead').innerText.includes('hw1:score')")
+    # the form is cleared for the next assignment
+    assert page.input_value("#a-id") == "" and page.locator("#a-exercises input:checked").count() == 0
+    # readable headers with points; a student who handed nothing in has a dash, not 0
+    wait_js(page, "document.querySelector('#grades table thead').innerText.includes('Homework 1 – score (12 pts)')")
+    heads = page.locator("#grades table thead th")
+    assert "hw1:late_submission_penalty" not in page.inner_text("#grades table thead")
+    assert heads.nth(heads.count() - 1).inner_text() == "Total"
+    b203 = page.locator("#grades tbody tr", has_text="b203")
+    assert b203.locator("td.blank").count() >= 1 and b203.locator("td.blank").first.inner_text() == "—"
+    # the last column is on screen or reachable by scrolling the table, never cut off
+    wrap = page.evaluate("(() => { const w = document.getElementById('grades'); const r = w.getBoundingClientRect();"
+                         " return [r.right, w.scrollWidth, w.clientWidth, document.documentElement.clientWidth]; })()")
+    assert wrap[0] <= wrap[3] + 1, wrap
+    page.locator("#grades").screenshot(path=str(artifacts / "instructor-gradebook-1280.png"))
     with page.expect_download() as dl:
         page.click("[data-assignment='hw1'] a:has-text('gradebook CSV')")
     hw1 = list(csv.reader(io.StringIO(Path(dl.value.path()).read_text())))
@@ -316,6 +331,12 @@ def test_student_sees_assignment_due_date_and_limit(page, server, students):
     page.wait_for_selector("body[data-ready='1']")
     text = page.inner_text("#assignment")
     assert "Homework 1" in text and "2099" in text and "submissions left" in text, text
+    # a submission counts against the limit at once, without a reload
+    left = int(re.search(r"(\d+) submissions? left", text).group(1))
+    page.fill("#code", WRONG)
+    _grade(page, "#submit")
+    wait_js(page, f"document.getElementById('assignment').textContent.includes('{left - 1} submission')",
+            timeout=10_000)
     assert not page.console_errors, page.console_errors
 
 
