@@ -678,3 +678,30 @@ def test_a_failing_submission_hook_loses_neither_the_submission_nor_the_passback
         wait_until(lambda: len(platform.scores) > n, 20, "the score post after the broken hook")
     finally:
         ctx.on_submission_recorded.remove(broken)
+
+
+def test_a_launched_session_works_in_the_lms_frame_over_https():
+    """In an LMS's frame the tool is a third party: over https a launch's session cookies are SameSite=None,
+    Secure and Partitioned (CHIPS), else the browser would not send them from the frame; over plain http
+    (refused by browsers as SameSite=None) and for a sign-in on the tool's own page they stay Lax."""
+    from starlette.requests import Request
+    from starlette.responses import Response
+
+    from app.api.auth_routes import set_session_cookies
+    from app.course.context import Principal
+
+    class _Course:
+        settings = type("S", (), {"session_lifetime_s": 3600.0})()
+
+    def cookies(scheme: str, framed: bool) -> list[str]:
+        req = Request({"type": "http", "scheme": scheme, "method": "POST", "path": "/lti/launch", "headers": [],
+                       "server": ("lab.example.edu", 443), "query_string": b""})
+        resp = Response()
+        set_session_cookies(req, resp, _Course(), Principal("student", "s1", csrf_token="t"), "c", framed=framed)
+        return [v.decode().lower() for k, v in resp.raw_headers if k == b"set-cookie"]
+
+    for c in cookies("https", True):
+        assert "samesite=none" in c and "secure" in c and "partitioned" in c, c
+    for scheme, framed in (("http", True), ("https", False), ("http", False)):
+        for c in cookies(scheme, framed):
+            assert "samesite=lax" in c and "partitioned" not in c, (scheme, framed, c)

@@ -22,7 +22,7 @@ router = APIRouter(prefix="/api/auth", tags=["auth"], responses=COURSE_ERRORS)
 
 
 def set_session_cookies(request: Request, response: Response, course: CourseService, p: Principal,
-                        cookie: str) -> None:
+                        cookie: str, framed: bool = False) -> None:
     """Set the cookies of a new session on ``response``: ``lab_session`` (HTTP-only) and the readable ``lab_csrf``.
 
     Parameters
@@ -37,13 +37,23 @@ def set_session_cookies(request: Request, response: Response, course: CourseServ
         The session's principal (its CSRF token).
     cookie
         The session cookie's value.
+    framed
+        The session is opened inside another site's frame (an LTI launch from the LMS's page). Over https its
+        cookies are then ``SameSite=None; Secure; Partitioned`` (CHIPS: kept for that LMS's frame only), else
+        the browser would not send them from inside the frame; the CSRF header still guards every change.
+        Over plain http browsers refuse ``SameSite=None``, so they stay Lax (open the tool in a new window).
     """
     secure = request.url.scheme == "https"
+    cross_site = framed and secure
+    same_site = "none" if cross_site else "lax"
     max_age = int(course.settings.session_lifetime_s)
-    response.set_cookie(SESSION_COOKIE, cookie, max_age=max_age, httponly=True, samesite="lax", secure=secure,
+    response.set_cookie(SESSION_COOKIE, cookie, max_age=max_age, httponly=True, samesite=same_site, secure=secure,
                         path="/")
-    response.set_cookie(CSRF_COOKIE, p.csrf_token or "", max_age=max_age, httponly=False, samesite="lax",
+    response.set_cookie(CSRF_COOKIE, p.csrf_token or "", max_age=max_age, httponly=False, samesite=same_site,
                         secure=secure, path="/")
+    if cross_site:  # Starlette writes Partitioned only on Python >= 3.14 (http.cookies): add it to the two headers
+        response.raw_headers[-2:] = [(k, v + b"; Partitioned" if k == b"set-cookie" else v)
+                                     for k, v in response.raw_headers[-2:]]
 
 
 @router.post("/login", response_model=Me, summary="Sign in (student code or instructor token)",

@@ -199,7 +199,8 @@ async def launch(request: Request, lti: LtiDep, course: CourseDep) -> Response:
         resp: Response = _page(done.picker_html, 200, course)
     else:
         resp = RedirectResponse(done.location or "/", status_code=303)
-    set_session_cookies(request, resp, course, done.principal, done.cookie)
+    # LMSs often show the tool in a frame of their page: the session must work there too
+    set_session_cookies(request, resp, course, done.principal, done.cookie, framed=True)
     resp.delete_cookie(state_cookie_name(form.get("state", "")), path="/lti/")
     return resp
 
