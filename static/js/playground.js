@@ -5,7 +5,7 @@ import { drawDamping, drawRuns, runCSV, setCursor, TIME_PLOTS } from "./plots.js
 import { View3D } from "./view3d.js";
 
 const $ = (id) => document.getElementById(id);
-const state = { models: [], controllers: [], trajectories: [], presets: {}, runs: { A: null, B: null }, view: null, anim: null };
+const state = { models: [], controllers: [], trajectories: [], presets: {}, runs: { A: null, B: null }, notebook: [], view: null, anim: null };
 window.lab = state; // for the browser tests and the curious
 state.buildScenario = () => buildScenario();
 
@@ -284,10 +284,29 @@ const METRIC_LABELS = {
   max_abs_torque: "largest |torque| per joint [{tau}]",
 };
 
-function showMetrics() {
+/** Joint count of a kept run (its answer's model). */
+const jointsOf = (run) => ((run.response.model || {}).n ?? (run.response.q && run.response.q[0] ? run.response.q[0].length : 0));
+
+/** The runs drawn beside the latest: the previous one when "Compare" is ticked, and the ticked notebook runs;
+ * never a run of a plant with another joint count (its curves would not mean the same joints). */
+function references() {
   const { A, B } = state.runs;
-  const compare = $("compare").checked && A;
-  const runs = compare ? [["A (previous)", A], ["B (latest)", B]] : [["latest", B]];
+  const refs = [];
+  const skipped = [];
+  if ($("compare").checked && A) (jointsOf(A) === jointsOf(B) ? refs : skipped).push({ ...A, tag: "A", label: "A (previous)" });
+  for (const k of state.notebook) {
+    if (!k.shown) continue;
+    (jointsOf(k.run) === jointsOf(B) ? refs : skipped).push({ ...k.run, tag: `#${k.id}`, label: `#${k.id} (kept)` });
+  }
+  const note = $("compare-note");
+  if (note) note.textContent = skipped.length
+    ? `Not drawn: ${skipped.map((r) => r.label).join(", ")} (${jointsOf(skipped[0])} joints; the latest run has ${jointsOf(B)}).` : "";
+  return refs;
+}
+
+function showMetrics(refs) {
+  const { B } = state.runs;
+  const runs = refs.length ? [...refs.map((r) => [r.label, r]), ["B (latest)", B]] : [["latest", B]];
   const keys = Object.keys(METRIC_LABELS)
     .filter((k) => runs.some(([, r]) => r.response.metrics && r.response.metrics[k] !== undefined));
   const info = (B.response.model || {});
@@ -300,10 +319,13 @@ function showMetrics() {
 }
 
 function redraw() {
-  const { A, B } = state.runs;
+  const { B } = state.runs;
   if (!B) return;
-  drawRuns(B, $("compare").checked ? A : null);
-  showMetrics();
+  const refs = references();
+  drawRuns(B, refs);
+  showMetrics(refs);
+  $("keep").disabled = false;
+  if (state.notebook.length) showNotebook();  // which kept runs can be drawn with this one
   // click a time plot: the 3-D view jumps to that time (the cursor follows)
   for (const id of TIME_PLOTS) {
     const gd = $(id);
@@ -341,6 +363,46 @@ async function loadAnimation(doc, response) {
   state.animStale = false;
   setPlayer(true);
   state.view.play();
+}
+
+// -- the notebook: runs kept to compare later ones with (like a lab notebook, or MATLAB's Simulation Data Inspector)
+const NOTEBOOK_MAX = 12;
+let notebookId = 0;
+
+/** A short description of a run for the notebook: law, its gains, the plant. */
+function describeRun(run) {
+  const c = run.scenario.controller || {}, p = c.params || {};
+  const gains = Object.entries(p).filter(([, v]) => typeof v === "number" || Array.isArray(v)).slice(0, 3)
+    .map(([k, v]) => `${k} = ${Array.isArray(v) ? v.join("/") : v}`).join(", ");
+  return `${c.name}${gains ? ` (${gains})` : ""} on ${run.scenario.model.name}, ${jointsOf(run)} joint${jointsOf(run) === 1 ? "" : "s"}`;
+}
+
+function keepInNotebook() {
+  const B = state.runs.B;
+  if (!B) return;
+  state.notebook.push({ id: ++notebookId, run: { ...B, live: false }, shown: true, label: describeRun(B) });
+  if (state.notebook.length > NOTEBOOK_MAX) state.notebook.shift();  // the oldest goes
+  showNotebook();
+  redraw();
+}
+
+function showNotebook() {
+  const B = state.runs.B;
+  $("notebook-box").hidden = state.notebook.length === 0;
+  $("notebook-count").textContent = String(state.notebook.length);
+  $("notebook").replaceChildren(...state.notebook.map((k) => {
+    const other = B && jointsOf(k.run) !== jointsOf(B);
+    const box = el("input", { type: "checkbox", id: `nb-${k.id}`, disabled: other ? true : null,
+      onchange: (e) => { k.shown = e.target.checked; redraw(); } });
+    box.checked = k.shown && !other;
+    const m = k.run.response.metrics || {};
+    return el("li", { "data-run": String(k.id) }, box,
+      el("label", { for: `nb-${k.id}` }, el("strong", {}, `#${k.id}`), ` ${k.label}`,
+        m.rms_error_total !== undefined ? el("span", { class: "muted" }, ` — RMS error ${fmt(m.rms_error_total)}`) : null,
+        other ? el("span", { class: "muted" }, " (another joint count: not comparable with the latest run)") : null),
+      el("button", { type: "button", class: "link", "aria-label": `remove run #${k.id}`,
+        onclick: () => { state.notebook = state.notebook.filter((x) => x !== k); showNotebook(); redraw(); } }, "remove"));
+  }));
 }
 
 /** Keep a finished run: B becomes A, except that a live run is a draft: the next run (live or not) replaces it,
@@ -512,6 +574,7 @@ async function main() {
   });
   $("scenario").addEventListener("submit", run);
   $("compare").addEventListener("change", redraw);
+  $("keep").addEventListener("click", keepInNotebook);
   $("play").addEventListener("click", async () => {
     const B = state.runs.B;
     if (state.animStale && B) {  // a live run: its motion is fetched now, when the 3-D view asks for it

@@ -26,32 +26,40 @@ function lines(t, rows, names, style = {}, prefix = "") {
     line: { color: COLORS[j % COLORS.length], width: 2, ...style } }));
 }
 
-/** Draw every plot for run B (latest) and, when given, run A (previous) thinner and dotted. */
-export function drawRuns(B, A) {
+// Line styles of the runs compared with the latest one (the previous run, runs kept in the notebook).
+const REF_DASHES = ["dot", "dashdot", "longdash", "longdashdot", "5px,2px,1px,2px", "1px,3px"];
+
+/**
+ * Draw every plot for run B (latest) and, thinner and dotted or dashed, the runs in ``refs``
+ * (``[{response, thetaNames, tag}]``: the previous run "A", runs kept in the notebook "#3", ...).
+ * The caller passes only runs of a plant with B's joint count.
+ */
+export function drawRuns(B, refs = []) {
   const P = window.Plotly;
+  refs = (refs || []).filter(Boolean);
   const info = B.response.model || { coordinate_names: [], angular: true };
   const names = info.coordinate_names;
   const unit = info.angular ? "rad" : "m";
   const tunit = info.angular ? "N m" : "N";
   const t = B.response.t;
-  const tagB = A ? "B " : "";
-  const aStyle = { width: 1.3, dash: "dot" };
-  const withA = (fn) => (A ? fn(A.response, "A ") : []);
+  const tagB = refs.length ? "B " : "";
+  const refStyle = (i) => ({ width: 1.3, dash: REF_DASHES[i % REF_DASHES.length] });
+  const withRefs = (fn) => refs.flatMap((ref, i) => fn(ref.response, `${ref.tag} `, refStyle(i), ref));
 
   // errors against the ideal response of eq. 10.17 (only runs of the servo-gain laws have one)
   let err = lines(t, B.response.error, names, {}, `${tagB}e `);
   if (B.response.ideal_error) err = err.concat(lines(t, B.response.ideal_error.error, names, { dash: "dash", width: 1.5 }, "ideal "));
   const errTitle = document.getElementById("h-err");
   if (errTitle) errTitle.textContent = B.response.ideal_error ? "Joint errors and the ideal response of eq. 10.17 (dashed)" : "Joint errors";
-  err = err.concat(withA((r, p) => lines(r.t, r.error, names, aStyle, `${p}e `)));
+  err = err.concat(withRefs((r, p, st) => lines(r.t, r.error, names, st, `${p}e `)));
   P.react("plot-error", err, layout(`error [${unit}]`), CONFIG);
 
   let track = lines(t, B.response.q_d, names, { dash: "dash", width: 1.5 }, "desired ")
     .concat(lines(t, B.response.q, names, {}, `${tagB}actual `));
-  track = track.concat(withA((r, p) => lines(r.t, r.q, names, aStyle, `${p}actual `)));
+  track = track.concat(withRefs((r, p, st) => lines(r.t, r.q, names, st, `${p}actual `)));
   P.react("plot-track", track, layout(`q [${unit}]`), CONFIG);
 
-  const tau = lines(t, B.response.tau, names, {}, `${tagB}tau `).concat(withA((r, p) => lines(r.t, r.tau, names, aStyle, `${p}tau `)));
+  const tau = lines(t, B.response.tau, names, {}, `${tagB}tau `).concat(withRefs((r, p, st) => lines(r.t, r.tau, names, st, `${p}tau `)));
   P.react("plot-tau", tau, layout(`torque [${tunit}]`), CONFIG);
 
   const sig = [];
@@ -67,7 +75,8 @@ export function drawRuns(B, A) {
     box.hidden = false;
     const pos = (v) => v.map((x) => (x !== null && x > 0 ? x : null));
     const lv = [{ x: t, y: pos(B.response.lyapunov.v), type: "scatter", mode: "lines", name: `${tagB}v(t)`, line: { color: COLORS[0], width: 2 } }];
-    if (A && A.response.lyapunov) lv.push({ x: A.response.t, y: pos(A.response.lyapunov.v), type: "scatter", mode: "lines", name: "A v(t)", line: { color: COLORS[1], ...aStyle } });
+    lv.push(...withRefs((r, p, st) => (r.lyapunov ? [{ x: r.t, y: pos(r.lyapunov.v), type: "scatter", mode: "lines", name: `${p}v(t)`,
+      line: { color: COLORS[1], ...st } }] : [])));
     P.react("plot-lyap", lv, layout("v [J]", { yaxis: { type: "log", exponentformat: "power", title: { text: "v [J]" } } }), CONFIG);
   } else {
     box.hidden = true;
@@ -81,14 +90,16 @@ export function drawRuns(B, A) {
     const names = (B.thetaNames && B.thetaNames.length ? B.thetaNames : []);
     const tr = columns(th).map((y, j) => ({ x: t, y, type: "scatter", mode: "lines", name: `${tagB}${names[j] || `theta_hat[${j + 1}]`}`,
       line: { color: COLORS[j % COLORS.length], width: 2 } }));
-    const thA = A && A.response.signals && A.response.signals.theta_hat;
-    if (thA) columns(thA).forEach((y, j) => tr.push({ x: A.response.t, y, type: "scatter", mode: "lines",
-      name: `A ${(A.thetaNames || [])[j] || `theta_hat[${j + 1}]`}`, line: { color: COLORS[j % COLORS.length], ...aStyle } }));
+    tr.push(...withRefs((r, p, st, ref) => {
+      const thR = r.signals && r.signals.theta_hat;
+      return thR ? columns(thR).map((y, j) => ({ x: r.t, y, type: "scatter", mode: "lines",
+        name: `${p}${(ref.thetaNames || [])[j] || `theta_hat[${j + 1}]`}`, line: { color: COLORS[j % COLORS.length], ...st } })) : [];
+    }));
     P.react("plot-adapt", tr, layout("estimate"), CONFIG);
   } else if (abox) {
     abox.hidden = true;
   }
-  drawPhase(B, A, names, unit);
+  drawPhase(B, refs, names, unit);
   lastCursor = null;
 }
 
@@ -105,7 +116,8 @@ export function derivative(t, rows) {
  * eq. 10.17 dashed, and for the PD + gravity regulator of one joint the level sets of v (eq. 10.47) beneath:
  * each trajectory crosses them inwards, which is Section 10.6's argument (v never increases, eq. 10.48).
  */
-export function drawPhase(B, A, names, unit) {
+export function drawPhase(B, refs, names, unit) {
+  refs = (refs || []).filter(Boolean);
   const P = window.Plotly;
   const gd = document.getElementById("plot-phase");
   if (!gd) return;
@@ -119,9 +131,9 @@ export function drawPhase(B, A, names, unit) {
     return e.map((x, j) => ({ x, y: ed[j], type: "scatter", mode: "lines", name: `${prefix}${names[j] || `#${j + 1}`}`,
       line: { color: COLORS[j % COLORS.length], width: 2, ...style } }));
   };
-  traces.push(...phase(r, {}, A ? "B " : ""));
+  traces.push(...phase(r, {}, refs.length ? "B " : ""));
   if (r.ideal_error) traces.push(...phase({ t: r.t, error: r.ideal_error.error }, { dash: "dash", width: 1.5 }, "ideal "));
-  if (A) traces.push(...phase(A.response, { width: 1.3, dash: "dot" }, "A "));
+  refs.forEach((ref, i) => traces.push(...phase(ref.response, { width: 1.3, dash: REF_DASHES[i % REF_DASHES.length] }, `${ref.tag} `)));
   const lay = layout(`e_dot [${unit}/s]`, { xaxis: { title: { text: `e [${unit}]`, standoff: 4 }, zeroline: true } });
   P.react(gd, traces, lay, CONFIG);
   const note = document.getElementById("phase-note");

@@ -135,7 +135,10 @@ def test_playground_run_compare_share(page, server, artifacts, browser):
     assert page.is_visible("#form-error")
     page.screenshot(path=str(artifacts / "playground-error-1280.png"), full_page=True)
 
-    # compare: run B = PID with the same gains; run A (computed torque) stays in the plots and the table
+    # compare (off by default): run B = PID with the same gains; run A (computed torque) stays in the plots and
+    # the table
+    assert not page.is_checked("#compare")
+    page.check("#compare")
     page.select_option("#controller-name", "pid")
     page.fill("[data-path='controller.params.kp']", "100")
     page.fill("[data-path='controller.params.kv']", "20")
@@ -222,6 +225,7 @@ def test_playground_live_mode_asks_only_for_what_it_shows(page, server):
     assert len(sims) == 1 and "fields=" in sims[0] and "frames" not in sims[0], sims
     assert len(anims) == 1
     page.check("#live")
+    page.check("#compare")
     page.fill("[data-path='controller.params.kp']", "400")
     page.fill("[data-path='controller.params.kv']", "40")
     wait_js(page, "Number(document.body.dataset.liveRuns || 0) >= 1", timeout=RUN_TIMEOUT_MS)
@@ -303,3 +307,47 @@ def test_pd_gravity_phase_portrait_shows_the_level_sets_of_v(page, server, artif
     assert ticks == "power"  # 10^-6 on the log axis, not "1µ"
     painted(page)
     page.screenshot(path=str(artifacts / "playground-phase-pd-gravity-1280.png"), full_page=True)
+
+
+def test_notebook_keeps_runs_to_compare_and_never_across_joint_counts(page, server, artifacts):
+    """Issue 19: comparing is off by default; runs kept in the notebook are drawn beside later ones (each its own
+    dash) with a column in the table, can be hidden or removed, and a run of a plant with another joint count
+    is never drawn with them."""
+    _open_playground(page, f"{server}/playground#preset=programming_exercise")
+    _run(page, 1)
+    page.uncheck("#live")
+    assert not page.is_checked("#compare") and page.is_hidden("#notebook-box")
+    names = page.evaluate("document.getElementById('plot-error').data.map(d => d.name)")
+    assert not any(n.startswith(("A ", "#")) for n in names), names  # one run: nothing to compare
+    page.click("#keep")  # run 1: computed torque, kv = 20
+    assert page.locator("#notebook li").count() == 1 and "computed_torque" in page.inner_text("#notebook")
+    page.fill("[data-path='controller.params.kv']", "6")
+    _run(page, 2)
+    page.click("#keep")  # run 2: kv = 6, underdamped
+    page.fill("[data-path='controller.params.kv']", "60")
+    _run(page, 3)  # the latest: kv = 60, overdamped
+    names = page.evaluate("document.getElementById('plot-error').data.map(d => d.name)")
+    assert sum(n.startswith("#1 e ") for n in names) == 3 and sum(n.startswith("#2 e ") for n in names) == 3, names
+    dashes = page.evaluate("[...new Set(document.getElementById('plot-error').data.filter(d => d.name.startsWith('#'))"
+                           ".map(d => d.line.dash))]")
+    assert len(dashes) == 2, dashes  # each kept run its own line style
+    heads = page.eval_on_selector_all("#metrics th", "els => els.map(e => e.textContent)")
+    assert any(h.startswith("#1 (kept)") for h in heads) and any(h.startswith("#2 (kept)") for h in heads), heads
+    painted(page)
+    page.screenshot(path=str(artifacts / "playground-notebook-1280.png"), full_page=True)
+    # hide #1, remove #2
+    page.uncheck("#nb-1")
+    names = page.evaluate("document.getElementById('plot-error').data.map(d => d.name)")
+    assert not any(n.startswith("#1 ") for n in names) and any(n.startswith("#2 ") for n in names), names
+    page.click("#notebook li[data-run='2'] button")
+    assert page.locator("#notebook li").count() == 1
+    # another plant (one joint): the kept three-joint run is not drawn, and the page says why
+    page.check("#nb-1")
+    page.select_option("#model-name", "one_link_arm")
+    page.select_option("#trajectory-type", "setpoint")
+    page.fill("[data-path='trajectory.q']", "0.5")
+    _run(page, 4)
+    names = page.evaluate("document.getElementById('plot-error').data.map(d => d.name)")
+    assert not any(n.startswith("#1 ") for n in names), names
+    assert "3 joints" in page.inner_text("#compare-note") and page.is_disabled("#nb-1")
+    assert not page.console_errors, page.console_errors
