@@ -135,3 +135,43 @@ def test_programming_exercise_sizes():
     cmds, info = viz_commands(arm, res.t[idx], res.q[idx], res.q_d[idx])
     size = len(json.dumps({"commands": cmds, "info": info}, separators=(",", ":")))
     assert size < 300_000, size
+
+
+def _camera(commands):
+    (pos,) = [c["value"] for c in commands if c["type"] == "set_property" and c["path"].endswith("rotated/<object>")
+              and c["property"] == "position"]
+    (root,) = [c["matrix"] for c in commands if c["type"] == "set_transform" and c["path"] == ROOT]
+    return np.array(pos), np.array(root).reshape(4, 4).T  # meshcat sends column-major matrices
+
+
+@pytest.mark.parametrize("name", ["one_link_arm", "two_link_arm", "three_link_arm"])
+def test_the_camera_frames_the_whole_run_and_the_arm_fills_the_view(name):
+    """Every body of the run, actual and desired, is inside the camera's view (fov 75 deg, the narrowest pane
+    1.3 wide per 1 high), and the run's extent reaches at least half of the view's half-size: the arm fills
+    the view instead of sitting small in its middle."""
+    from app.viz.scene import CAMERA_FOV_DEG, PANE_ASPECT
+
+    model = MODELS.get(name)()
+    n = model.n
+    t = np.linspace(0.0, 2.0, 201)
+    q = 0.6 * np.sin(np.outer(t, np.arange(1, n + 1)))
+    q_d = 0.5 * np.sin(np.outer(t, np.arange(1, n + 1)) + 0.2)
+    cmds, _ = viz_commands(model, t, q, q_d, fps=30)
+    pos, root = _camera(cmds)
+    d = drawing_for(model)
+    pts = np.vstack([d.points(r) for r in np.vstack([q, q_d])])
+    world = (root @ np.column_stack([pts, np.ones(len(pts))]).T).T[:, :3]  # model plane -> world (x, z up)
+    dist = pos[2]
+    tan = np.tan(np.radians(CAMERA_FOV_DEG / 2))
+    # seen from the camera's distance, in the plane of motion through the origin it looks at
+    ux, uz = np.abs(world[:, 0]) / (dist * tan * PANE_ASPECT), np.abs(world[:, 2]) / (dist * tan)
+    assert max(ux.max(), uz.max()) <= 1.0, (ux.max(), uz.max())   # all in view
+    assert max(ux.max(), uz.max()) >= 0.5, (ux.max(), uz.max())   # and filling it
+
+
+def test_the_payload_is_drawn_at_the_tool():
+    arm = MODELS.get("three_link_arm")
+    bare = _objects(scene_commands(arm()))
+    loaded = _objects(scene_commands(arm(arm.Params(payload_mass=1.0))))
+    assert f"{ROOT}/robot/tool/payload" in loaded and f"{ROOT}/ghost/tool/payload" in loaded
+    assert not any(p.endswith("/payload") for p in bare)

@@ -49,6 +49,7 @@ _LINK = 0x3B6EA5
 _JOINT = 0x2F3640
 _TOOL = 0xE07A1F
 _GHOST = 0x2AA876
+_PAYLOAD = 0xB03A48
 _BASE = 0x8A939E
 _SPRING = 0x6C7A89
 _SPRING_MODELS = ("mass_spring_block", "two_mass_system")
@@ -227,12 +228,18 @@ def drawing_for(model: Model) -> Drawing:
 
 
 def _materials(ghost: bool) -> dict[str, Any]:
-    if ghost:
-        m = g.MeshLambertMaterial(color=_GHOST, opacity=0.28, transparent=True, depthWrite=False)
-        return {"link": m, "joint": m, "tool": m, "mass": m, "spring": m}
+    if ghost:  # the desired motion: one green, see-through, against the solid blue arm
+        m = g.MeshLambertMaterial(color=_GHOST, opacity=0.38, transparent=True, depthWrite=False)
+        return {"link": m, "joint": m, "tool": m, "mass": m, "spring": m, "payload": m}
     return {"link": g.MeshLambertMaterial(color=_LINK), "joint": g.MeshLambertMaterial(color=_JOINT),
             "tool": g.MeshLambertMaterial(color=_TOOL), "mass": g.MeshLambertMaterial(color=_LINK),
-            "spring": g.MeshLambertMaterial(color=_SPRING)}
+            "spring": g.MeshLambertMaterial(color=_SPRING), "payload": g.MeshLambertMaterial(color=_PAYLOAD)}
+
+
+def _payload_mass(model: Model) -> float:
+    """The plant's payload at the tool [kg] (``payload_mass`` of its parameters), 0 without one."""
+    m = getattr(model.params, "payload_mass", 0.0)
+    return float(m) if isinstance(m, (int, float)) and np.isfinite(m) else 0.0
 
 
 def _add_bodies(vis: Any, d: Drawing, group: str, q: np.ndarray, ghost: bool) -> None:
@@ -250,6 +257,10 @@ def _add_bodies(vis: Any, d: Drawing, group: str, q: np.ndarray, ghost: bool) ->
                 node["joint"].set_object(g.Sphere(r), mat["joint"])
         elif name == "tool":
             node["body"].set_object(g.Sphere(0.8 * r), mat["tool"])
+            m = _payload_mass(d.model)
+            if m > 0:  # the payload (e.g. the programming exercise's 1 kg): a block at the tool, its size ~ mass^(1/3)
+                side = min(0.5 * d.size, 2.2 * r * (1.0 + m) ** (1 / 3))
+                node["payload"].set_object(g.Box([side, side, side]), mat["payload"])
         elif name.startswith("mass"):
             b = d.block
             node["body"].set_object(g.Box([b, b, b]), mat["mass"])
@@ -286,12 +297,44 @@ def _check_q(d: Drawing, q: Any, name: str) -> np.ndarray:
     return v
 
 
+#: Vertical field of view of meshcat's default camera [deg], and the narrowest width / height of the 3-D
+#: pane the framing allows for (a phone's; a desktop's is wider and only gains side room).
+CAMERA_FOV_DEG = 75.0
+PANE_ASPECT = 1.3
+
+
+def frame_view(points: np.ndarray, size: float) -> tuple[np.ndarray, float]:
+    """Where the camera looks and how far away it is, so that ``points`` fill the 3-D view.
+
+    Parameters
+    ----------
+    points
+        (k, 3) points in the model plane that must be in view (every body over the run, and the base).
+    size
+        The drawing's overall size [m]: sets a smallest window (a still arm is not zoomed into).
+
+    Returns
+    -------
+    (centre, distance)
+        The centre of their bounding box (model coordinates) and the camera's distance from the plane of
+        motion: the box's half height over tan(fov/2), or its half width over that times the aspect, with
+        15 % room.
+    """
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centre = (lo + hi) / 2
+    half = np.maximum((hi - lo) / 2, 0.25 * size)
+    tan = math.tan(math.radians(CAMERA_FOV_DEG / 2))
+    distance = 1.15 * max(half[1] / tan, half[0] / (tan * PANE_ASPECT))
+    return centre, float(distance + 0.1 * size)  # + the depth of the bodies in front of the plane
+
+
 def scene_commands(model: Model, q: Optional[Sequence[float]] = None,
-                   q_d: Optional[Sequence[float]] = None) -> list[dict[str, Any]]:
+                   q_d: Optional[Sequence[float]] = None, extent: Any = None) -> list[dict[str, Any]]:
     """Commands that draw ``model`` at pose ``q`` (default zeros) with its ghost at ``q_d`` (default q).
 
-    The scene replaces whatever was under ``/lab``; the camera is put in
-    front of the plane of motion.
+    The scene replaces whatever was under ``/lab``; the camera is put in front of the plane of motion,
+    framed (:func:`frame_view`) on ``extent`` ((k, 3) model-plane points that must be in view, e.g. every
+    body over a run: :func:`viz_commands` passes them), else on the two poses and the base.
     """
     d = drawing_for(model)
     q0 = _check_q(d, np.zeros(d.n) if q is None else q, "q")
@@ -300,7 +343,10 @@ def scene_commands(model: Model, q: Optional[Sequence[float]] = None,
     vis[ROOT].delete()
     # model y (up in the book's figures) -> world z (meshcat's camera orbits a z-up world), and the
     # middle of the drawing at the world origin, where the camera looks
-    centre = np.mean(np.vstack([d.points(q0), np.zeros((1, 3))]), axis=0)
+    pts = np.vstack([d.points(q0), d.points(qg), np.zeros((1, 3))] + ([] if extent is None else [extent]))
+    if d.kind == "slider":  # the rails are 3 m long, one behind the other
+        pts = np.vstack([pts, [[-1.5, 0.0, 0.0], [1.5, 0.0, 0.0]]])
+    centre, dist = frame_view(pts, d.size)
     R = np.array([[1.0, 0, 0, -centre[0]], [0, 0, -1.0, 0], [0, 1.0, 0, -centre[1]], [0, 0, 0, 1.0]])
     vis[ROOT].set_transform(R)
     _static(vis, d)
@@ -311,8 +357,7 @@ def scene_commands(model: Model, q: Optional[Sequence[float]] = None,
     vis["/Background"].set_property("top_color", [0.97, 0.975, 0.98])
     vis["/Background"].set_property("bottom_color", [0.80, 0.83, 0.87])
     # camera in front of the plane of motion (world -y), a little above and to the right
-    dist = 1.15 * d.size + 0.45
-    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.2 * dist, 0.35 * dist, dist])
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.12 * dist, 0.2 * dist, dist])
     return rec.commands
 
 
@@ -416,7 +461,13 @@ def viz_commands(model: Model, t: Sequence[float], q: Any, q_d: Any = None,
     qd_arr = None if q_d is None else np.asarray(q_d, dtype=np.float64)
     if q_arr.ndim != 2 or len(q_arr) == 0:
         raise InputError(f"q: needs a list of samples, got shape {q_arr.shape}")
-    scene = scene_commands(model, q_arr[0], None if qd_arr is None or len(qd_arr) == 0 else qd_arr[0])
+    # frame the camera on everything the run will show: every body, actual and desired, over up to 200 samples
+    d = drawing_for(model)
+    runs = [q_arr] + ([qd_arr] if qd_arr is not None and qd_arr.ndim == 2 and len(qd_arr) else [])
+    extent = [d.points(row) for a in runs if a.shape[1] == d.n
+              for row in a[:: max(1, len(a) // 200)] if np.all(np.isfinite(row))]
+    scene = scene_commands(model, q_arr[0], None if qd_arr is None or len(qd_arr) == 0 else qd_arr[0],
+                           np.vstack(extent) if extent else None)
     anim, info = animation_commands(model, t, q_arr, qd_arr, fps)
     return scene + anim, info
 

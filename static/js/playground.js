@@ -486,6 +486,8 @@ async function run(ev) {
     }
     redraw();
     mapDamping(false);
+    // one column (a phone): the form is above the results, so go to the 3-D view and the plots
+    if (window.matchMedia("(max-width: 980px)").matches) $("viewer").closest("section").scrollIntoView({ block: "start" });
     history.replaceState(null, "", shareURL(doc));
     for (const id of ["share", "dl-csv", "dl-html"]) $(id).disabled = false;
     const ok = response.status === "ok";

@@ -287,6 +287,12 @@ def test_live_tuning_after_one_run_sliders_cancel_and_the_phase_portrait(page, s
         page.unroute("**/api/simulations?*")
     assert not page.is_checked("#live")  # turned off by the user: the next runs leave it off
     page.set_viewport_size({"width": 390, "height": 844})
+    # on a phone (one column, the form first) a run ends with the 3-D view and the plots on screen
+    runs = int(page.evaluate("Number(document.body.dataset.runs || 0)"))
+    page.evaluate("window.scrollTo(0, 0)")
+    _run(page, runs + 1)
+    top = page.evaluate("document.getElementById('viewer').closest('section').getBoundingClientRect().top")
+    assert 0 <= top < 100, top
     painted(page)
     page.screenshot(path=str(artifacts / "playground-live-390.png"), full_page=True)
 
