@@ -311,9 +311,10 @@ def test_unknown_job_is_404(client):
 
 
 def test_simulation_time_limit(tmp_path):
-    # engine "plain": the reference loop takes seconds for this run (the compiled one ~10 ms, under any limit)
+    # engine "plain": the reference loop takes seconds for this run (20 000 ticks of Python at >= 50 us each,
+    # even with the compiled plant warm; the compiled loop ~50 ms, under any limit): far over 0.3 s
     with client_for(settings_for(tmp_path, run_time_limit_s=0.3)) as c:
-        r = c.post("/api/simulations", json=exercise(duration=3.0, engine="plain"))
+        r = c.post("/api/simulations", json=exercise(duration=20.0, engine="plain"))
         assert r.status_code == 200
         body = r.json()
         assert body["status"] == "failed" and "time limit" in body["message"] and body["t"] == []

@@ -144,17 +144,21 @@ def test_a_local_executor_never_resumes_celery_jobs(store):
     assert store.item(celery_job, 0).lease_owner == "celery-worker"
 
 
-def test_old_databases_get_the_new_columns(store):
-    """create_all on a database made before leases adds the columns (and is idempotent)."""
-    with store.engine.begin() as conn:
-        for table, column, _ in Store.ADDED_COLUMNS:
-            name = f'"{store.schema}"."{table}"' if store.schema else table
-            conn.execute(text(f'ALTER TABLE {name} DROP COLUMN "{column}"'))
-    store.create_all()
-    store.create_all()
-    job_id = store.create_job("grading", "builtins:dict", _items(1), backend="celery")
-    assert store.claim_item(job_id, 0, "w", 5.0).lease_owner == "w"
-    assert store.get_job(job_id).backend == "celery"
+def test_old_databases_get_the_new_columns(backend):
+    """create_all on a database made before leases (and before migrations: the first release's tables, no
+    Alembic version) adds the lease columns (and is idempotent); leases then work on the old rows' table."""
+    from test_migrations import make_legacy
+
+    make_legacy(*backend, release="first")
+    store = Store(*backend)
+    try:
+        store.create_all()
+        store.create_all()
+        job_id = store.create_job("grading", "builtins:dict", _items(1), backend="celery")
+        assert store.claim_item(job_id, 0, "w", 5.0).lease_owner == "w"
+        assert store.get_job(job_id).backend == "celery"
+    finally:
+        store.close()
 
 
 def test_grade_batch_gives_up_on_a_stalled_batch(tmp_path, monkeypatch, capsys):

@@ -160,10 +160,8 @@ def lyapunov_overlay(scenario: Scenario, plant: Model, result: SimResult, idx: n
         plane = _lyapunov_plane(plant, result, idx, kp) if n == 1 else None
     except (ValueError, np.linalg.LinAlgError):
         return None  # the plant left its domain at the end of the run
-    out = {"v": v, "vdot": pd_gravity_vdot(result.qd[idx], kd)}
-    if plane is not None:
-        out["plane"] = plane
-    return out
+    # plane: None for several joints, as the answer's schema (app.api.schemas.Lyapunov) has it
+    return {"v": v, "vdot": pd_gravity_vdot(result.qd[idx], kd), "plane": plane}
 
 
 #: Grid points per axis of the (e, e_dot) plane on which v is tabulated for a one-joint plant.
