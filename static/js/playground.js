@@ -1,7 +1,7 @@
 // The playground: build a scenario from forms, run it, animate it in 3-D, plot it, compare, share.
 import { ApiError, download, el, getJSON, postJSON, showIdentity, whoami } from "./api.js";
 import { fieldFor, fieldsFor, getPath, readFields, readInput, setPath } from "./forms.js";
-import { drawDamping, drawRuns, runCSV, setCursor, TIME_PLOTS } from "./plots.js";
+import { drawDamping, drawRuns, loadPlotly, runCSV, setCursor, TIME_PLOTS } from "./plots.js";
 import { View3D } from "./view3d.js";
 
 const $ = (id) => document.getElementById(id);
@@ -481,6 +481,7 @@ async function run(ev) {
     const simulated = (performance.now() - t0) / 1000;
     if (!response.t || !response.t.length) throw new ApiError(0, `the run failed: ${response.message}`, []);
     keepRun(doc, response, false);
+    await loadPlotly();  // fetched since the page was ready: usually in already
     if (response.signals && response.signals.theta_hat) {
       try { state.runs.B.thetaNames = (await postJSON("/api/viz/estimates", doc)).names; } catch { /* numbered labels then */ }
     }
@@ -521,6 +522,7 @@ async function run(ev) {
 // -- the quasi-static damping map -----------------------------------------------------------------
 async function mapDamping(explicit) {
   const doc = buildScenario();
+  await loadPlotly();
   const status = $("damping-status");
   status.className = "status";
   status.replaceChildren(el("span", { class: "spinner", "aria-hidden": "true" }), "Computing…");
@@ -637,13 +639,17 @@ async function main() {
   }
   if (!loaded) { buildModelForms(); buildControllerForm(); buildTrajectoryForm(); buildFixedForms(); wireFixed(); refreshScene(); }
   requestAnimationFrame(tick);
+  document.body.dataset.readyMs = String(Math.round(performance.now()));  // from navigation start
   document.body.dataset.ready = "1";
+  loadPlotly().catch(() => { /* the run says so when it needs it */ });
   // a shared link opens on its run, not on empty plots (a preset link waits for Run: it is a starting point)
   if (shared) $("scenario").requestSubmit();
 }
 
-window.addEventListener("load", () => main().catch((err) => {
+// At once, not on "load": a module runs after the page is parsed and after the deferred meshcat.js before it,
+// and "load" would also wait for everything else the page fetches.
+main().catch((err) => {
   const box = $("form-error");
   box.textContent = `Could not start the playground: ${err.message}`;
   box.hidden = false;
-}));
+});

@@ -3,6 +3,23 @@
 const COLORS = ["#2f5f98", "#d2691e", "#2a8a5a", "#8e44ad", "#b03a48", "#5d6d7e"];
 const CONFIG = { responsive: true, displaylogo: false, modeBarButtonsToRemove: ["lasso2d", "select2d"] };
 
+// plotly (4.8 MB) is loaded on demand, after the page is usable: a page never waits for it to show its form
+let plotlyPromise = null;
+/** Load plotly once (a script tag for /vendor/plotly.js); resolves to window.Plotly. */
+export function loadPlotly() {
+  if (window.Plotly) return Promise.resolve(window.Plotly);
+  if (!plotlyPromise) {
+    plotlyPromise = new Promise((resolve, reject) => {
+      const s = document.createElement("script");
+      s.src = "/vendor/plotly.js";
+      s.onload = () => resolve(window.Plotly);
+      s.onerror = () => { plotlyPromise = null; reject(new Error("could not load the plotting library")); };
+      document.head.append(s);
+    });
+  }
+  return plotlyPromise;
+}
+
 /** Columns of a row-major series: [[a0, b0], [a1, b1]] -> [[a0, a1], [b0, b1]]. */
 export function columns(rows) {
   if (!rows || !rows.length) return [];

@@ -1,24 +1,11 @@
 // A grading report as HTML: the score, one card per check (points, message, plot), hidden checks
 // counted but not revealed. Shared by the exercise page and the instructor pages.
 import { el } from "./api.js";
+import { loadPlotly } from "./plots.js";
+
+export { loadPlotly };
 
 const COLORS = ["#2f5f98", "#d2691e", "#2a8a5a", "#8e44ad", "#b03a48", "#5d6d7e"];
-let plotlyPromise = null;
-
-/** Load plotly (served from the installed Python package) once, on demand. */
-export function loadPlotly() {
-  if (window.Plotly) return Promise.resolve(window.Plotly);
-  if (!plotlyPromise) {
-    plotlyPromise = new Promise((resolve, reject) => {
-      const s = document.createElement("script");
-      s.src = "/vendor/plotly.js";
-      s.onload = () => resolve(window.Plotly);
-      s.onerror = () => { plotlyPromise = null; reject(new Error("could not load the plotting library")); };
-      document.head.append(s);
-    });
-  }
-  return plotlyPromise;
-}
 
 const num = (x) => (x === null || x === undefined ? "–" : String(Math.round(Number(x) * 100) / 100));
 

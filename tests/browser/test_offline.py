@@ -54,7 +54,9 @@ def _home(page, server: str) -> None:
 def _playground(page, server: str) -> None:
     page.goto(f"{server}/playground#preset=programming_exercise")
     wait_js(page, "document.body.dataset.ready === '1' && window.lab && window.lab.view", timeout=30_000)
-    assert page.evaluate("typeof window.Plotly.react === 'function' && typeof window.MeshCat.Viewer === 'function'")
+    assert page.evaluate("typeof window.MeshCat.Viewer === 'function'")
+    # plotly is fetched once the page is usable, from this server too
+    wait_js(page, "window.Plotly && typeof window.Plotly.react === 'function'", timeout=30_000)
     wait_js(page, "window.lab.view.viewer.scene_tree.find(['lab','robot']).children['link1'] !== undefined",
                            timeout=30_000)
     assert page.locator("canvas").count() >= 1  # meshcat's WebGL view
