@@ -21,7 +21,7 @@ from app.course.auth import (LimitStorage, RateLimitUnavailable, hash_code, inst
 from app.course.context import ANONYMOUS, CourseContext, CourseError, Principal, iso_utc
 from app.store.course_models import ApiTokenRow, SessionRow, StudentRow
 
-__all__ = ["SignInService", "first_start_message"]
+__all__ = ["open_session", "SignInService", "first_start_message"]
 
 log = logging.getLogger("app.course")
 
@@ -53,6 +53,19 @@ def _student_name(s: Any, student_id: Optional[str]) -> Optional[str]:
         return None
     row = s.get(StudentRow, student_id)
     return row.name if row is not None else None
+
+
+def open_session(s: Any, ctx: CourseContext, role: str, student_id: Optional[str], name: Optional[str]
+                 ) -> tuple[Principal, str]:
+    """Open a browser session in the transaction ``s``: ``(principal, cookie value)``, for a sign-in with a code
+    or token and for an LTI launch alike (expired sessions are dropped on the way)."""
+    cookie, csrf = new_token(), new_token()
+    now = ctx.clock()
+    s.execute(delete(SessionRow).where(SessionRow.expires_at <= now))
+    s.add(SessionRow(id=token_digest(cookie), role=role, student_id=student_id, csrf_token=csrf, created_at=now,
+                     expires_at=now + ctx.settings.session_lifetime_s))
+    return Principal(role, student_id, name, csrf, token_digest(cookie), "cookie"), cookie
+
 
 
 class SignInService:
@@ -167,14 +180,8 @@ class SignInService:
             self.id_delay.reset(who)
         except RateLimitUnavailable:  # the credentials are right: sign in; the old failures expire on their own
             log.warning("signed in without resetting the sign-in limits of %s (their storage failed)", who)
-        cookie, csrf = new_token(), new_token()
-        now = self.ctx.clock()
         with self.ctx.db().begin() as s:
-            s.execute(delete(SessionRow).where(SessionRow.expires_at <= now))
-            s.add(SessionRow(id=token_digest(cookie), role=role, student_id=sid, csrf_token=csrf, created_at=now,
-                             expires_at=now + self.ctx.settings.session_lifetime_s))
-            name = _student_name(s, sid)
-        return Principal(role, sid, name, csrf, token_digest(cookie), "cookie"), cookie
+            return open_session(s, self.ctx, role, sid, _student_name(s, sid))
 
     def logout(self, p: Principal) -> None:
         """End the caller's session (a bearer caller has none: nothing happens)."""

@@ -16,10 +16,10 @@ import hashlib
 import uuid
 from typing import Any, Optional
 
-from sqlalchemy import delete, select
+from sqlalchemy import select
 
-from app.course.auth import new_token, token_digest
 from app.course.context import CourseContext, Principal
+from app.course.sign_in import open_session
 from app.lti.claims import claim, is_instructor
 from app.lti.launch import CheckedLaunch
 from app.store.course_models import SessionRow, StudentRow
@@ -42,18 +42,6 @@ def person(payload: dict[str, Any]) -> dict[str, str]:
     last = str(payload.get("family_name") or "")[:200]
     name = str(payload.get("name") or " ".join(p for p in (first, last) if p))[:200]
     return {"name": name, "first_name": first, "last_name": last, "email": str(payload.get("email") or "")[:320]}
-
-
-def open_session(s: Any, ctx: CourseContext, role: str, student_id: Optional[str], name: Optional[str]
-                 ) -> tuple[Principal, str]:
-    """Open a browser session in the transaction ``s``: ``(principal, cookie value)``, as the password sign-in
-    does (expired sessions are dropped on the way)."""
-    cookie, csrf = new_token(), new_token()
-    now = ctx.clock()
-    s.execute(delete(SessionRow).where(SessionRow.expires_at <= now))
-    s.add(SessionRow(id=token_digest(cookie), role=role, student_id=student_id, csrf_token=csrf, created_at=now,
-                     expires_at=now + ctx.settings.session_lifetime_s))
-    return Principal(role, student_id, name, csrf, token_digest(cookie), "cookie"), cookie
 
 
 def _user(s: Any, launch: CheckedLaunch, now: float) -> tuple[str, Optional[str], str]:
