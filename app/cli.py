@@ -5,7 +5,8 @@
 * ``python -m app simulate SCENARIO.json --out RESULT.json`` -- one run, result as JSON;
 * ``python -m app sweep SWEEP.json --out results.csv`` -- a parameter sweep on local worker processes;
 * ``python -m app grade EXERCISE SUBMISSION.py [--format text|gradescope|prairielearn]`` -- autograde a file.
-* ``python -m app grade-batch EXERCISE DIR --out grades.csv [--roster R.csv] [--workers N]`` -- a whole class;
+* ``python -m app grade-batch EXERCISE DIR --out grades.csv [--roster R.csv] [--workers N] [--assignment ID]`` -- a
+  whole class (with ``--assignment``: each student graded on their own numbers when it has variants on);
 * ``python -m app jobs list|show|resume|retry [JOB_ID]`` -- inspect a database's jobs, resume stalled ones,
   retry failed items;
 * ``python -m app db upgrade|current|revision`` -- migrate the database's schema to this version's
@@ -258,6 +259,43 @@ def _grade(args: argparse.Namespace) -> int:
     return 0 if report.score == report.max_score else 1
 
 
+def _with_assignment_variants(entries: list[Any], assignment_id: str, exercise_id: str) -> list[Any]:
+    """The entries with each student's numbers under the server's assignment ``assignment_id`` (its database,
+    LAB_DATABASE_URL, and its variant secret, in LAB_DATA_DIR), from each file's student id.
+
+    Raises
+    ------
+    ValueError
+        No such assignment, or the exercise is not in it (the message says which).
+    """
+    from dataclasses import replace
+
+    from app.course.variants import student_variant
+    from app.settings import Settings
+    from app.store import Store
+    from app.store.course_models import AssignmentRow
+    from sqlalchemy import select
+    from sqlalchemy.orm import Session
+
+    settings = Settings()
+    store = Store(settings.database_url, settings.database_schema)
+    try:
+        store.create_all()
+        with Session(store.engine) as s:
+            a = s.get(AssignmentRow, assignment_id)
+            known = sorted(s.scalars(select(AssignmentRow.id)))
+        if a is None:
+            raise ValueError(f"--assignment: no assignment {assignment_id!r} in {settings.database_url}; "
+                             f"known: {', '.join(known) or 'none'}")
+        if exercise_id not in (a.exercises or []):
+            raise ValueError(f"--assignment: {exercise_id} is not in assignment {assignment_id!r} "
+                             f"(it has {', '.join(a.exercises or [])})")
+        data_dir = settings.resolved_data_dir()
+        return [replace(e, variant=student_variant(data_dir, a, exercise_id, e.student_id)) for e in entries]
+    finally:
+        store.close()
+
+
 def _grade_batch(args: argparse.Namespace) -> int:
     """``grade-batch EXERCISE DIR --out grades.csv``: grade a folder of submissions on the job machinery."""
     import tempfile
@@ -279,6 +317,12 @@ def _grade_batch(args: argparse.Namespace) -> int:
     except (ExerciseNotFound, BatchError) as exc:
         print(exc, file=sys.stderr)
         return 2
+    if args.assignment:
+        try:
+            entries = _with_assignment_variants(entries, args.assignment, args.exercise)
+        except ValueError as exc:
+            print(exc, file=sys.stderr)
+            return 2
     roster: dict[str, dict[str, str]] = {}
     if args.roster:
         from app.course.auth import RosterError, parse_roster
@@ -653,6 +697,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="local worker processes, or Celery workers (LAB_CELERY_* settings; see docs)")
     gb.add_argument("--database", default=None, help="keep the job in this database URL (default: a temporary "
                                                      "SQLite file; with --backend celery: LAB_DATABASE_URL)")
+    gb.add_argument("--assignment", default=None, metavar="ID",
+                    help="grade each file against its student's own numbers in this assignment of the server "
+                         "(LAB_DATABASE_URL; the variant secret in LAB_DATA_DIR) when it has variants on")
     gb.add_argument("--stall-timeout", type=float, default=None, metavar="S",
                     help="give up (exit status 3, naming the unfinished items) after S seconds without progress "
                          "(default: LAB_STALL_S)")

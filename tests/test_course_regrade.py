@@ -41,11 +41,13 @@ def _change_checks(folder) -> None:
     """GAINS: 2 -> 5 points; DAMPED: a tolerance of 1e-9 m, far below the 1 kHz hold's 1e-3 m."""
     path = folder / "checks.toml"
     text = path.read_text()
-    edits = [(f'name = "{GAINS}"\ntype = "gains_critical"\npoints = 2\n',
-              f'name = "{GAINS}"\ntype = "gains_critical"\npoints = 5\n'),
-             (f'name = "{DAMPED}"\ntype = "critically_damped_response"\npoints = 4\nk_cl = 20.0\n'
+    # the file as written: the name and k_cl are placeholders of the exercise's variants (issue 15)
+    gains = GAINS.replace("20", "{{k_cl}}")
+    edits = [(f'name = "{gains}"\ntype = "gains_critical"\npoints = 2\n',
+              f'name = "{gains}"\ntype = "gains_critical"\npoints = 5\n'),
+             (f'name = "{DAMPED}"\ntype = "critically_damped_response"\npoints = 4\nk_cl = "{{{{k_cl}}}}"\n'
               'tol_abs = 2e-3\ntol_rel = 0.01\n',
-              f'name = "{DAMPED}"\ntype = "critically_damped_response"\npoints = 4\nk_cl = 20.0\n'
+              f'name = "{DAMPED}"\ntype = "critically_damped_response"\npoints = 4\nk_cl = "{{{{k_cl}}}}"\n'
               'tol_abs = 1e-9\ntol_rel = 0.0\n')]
     for old, new in edits:
         assert text.count(old) == 1, f"{path} no longer reads as this test expects: {old!r}"

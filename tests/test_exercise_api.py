@@ -14,6 +14,7 @@ import pytest
 
 from app.course.render import render_statement
 from app.course.visibility import error_line
+from app.grading import load_exercise
 from test_api_support import ROOT, client_for, settings_for
 
 EX = "exercise_10_10"
@@ -62,7 +63,7 @@ def test_list_and_detail(client):
     assert items["example_10_1"]["kind"] == "example" and items["example_10_1"]["max_score"] is None
     d = client.get(f"/api/exercises/{EX}").json()
     assert d["number"] == "10.10" and d["section"] == "10.2" and "<math" in d["statement_html"]
-    assert d["starter"] == (ROOT / "exercises" / EX / "starter.py").read_text()
+    assert d["starter"] == load_exercise(EX).starter()  # starter.py with the book's numbers in its placeholders
     assert [f["name"] for f in d["functions"]] == ["alpha", "beta", "gains"]
     assert [c["visibility"] for c in d["checks"]] == ["visible"] * 3 and d["hidden"] == {"count": 1, "points": 2.0}
     text = json.dumps(d)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from typing import Any, Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, field_validator, model_validator
 
 from app.api.schemas import ErrorResponse
 from app.grading.grade import MAX_SOURCE_BYTES
@@ -120,6 +120,8 @@ class AssignmentIn(_Strict):
     late_policy: LatePolicy = Field(default_factory=LatePolicy)
     submission_limit: Optional[int] = Field(None, ge=1, le=10_000, description="per student per exercise")
     counts: Literal["best", "last"] = "best"
+    variants: StrictBool = Field(False, description="every student gets their own numbers for the exercises that "
+                                              "declare variants (issue 15); false: the book's numbers for all")
 
     @field_validator("exercises")
     @classmethod
@@ -136,6 +138,8 @@ class AssignmentPatch(_Strict):
     late_policy: Optional[LatePolicy] = None
     submission_limit: Optional[int] = Field(None, ge=1, le=10_000)
     counts: Optional[Literal["best", "last"]] = None
+    variants: Optional[StrictBool] = Field(None, description="per-student numbers on or off (submissions keep the "
+                                                       "numbers they were graded with)")
 
 
 def assignment_columns(body: BaseModel, partial: bool) -> dict[str, Any]:

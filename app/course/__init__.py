@@ -22,7 +22,9 @@ The pieces they use:
 * :mod:`app.course.queue` -- the fair queue in front of the grading threads (signed-in work first, anonymous
   runs in a bounded share, one grading in flight per student or client, queue position and wait estimates);
 * :mod:`app.course.batch` -- a whole class's files graded as one job;
-* :mod:`app.course.similarity` -- near-identical code.
+* :mod:`app.course.similarity` -- near-identical code;
+* :mod:`app.course.variants` -- per-student numbers: the course's variant secret, a student's variant of an
+  exercise in an assignment with variants on, the "try my numbers" playground link.
 
 The tables live in :mod:`app.store.course_models` (the job store's ``Base``: one database, SQLite or PostgreSQL).
 """

@@ -78,7 +78,7 @@ def assignment_dict(a: AssignmentRow) -> dict[str, Any]:
     """An assignment as the instructor's endpoints show it."""
     return {"id": a.id, "title": a.title, "exercises": list(a.exercises or []), "due_at": iso_utc(a.due_at),
             "late_policy": {"per_day": a.late_per_day, "max_days": a.late_max_days},
-            "submission_limit": a.submission_limit, "counts": a.counts}
+            "submission_limit": a.submission_limit, "counts": a.counts, "variants": bool(a.variants)}
 
 
 def student_assignment_view(s: Any, a: AssignmentRow, exercise_id: str, p: Principal) -> dict[str, Any]:
@@ -126,7 +126,8 @@ class AssignmentService:
         row = AssignmentRow(id=data["id"], title=data["title"], exercises=list(data["exercises"]),
                             due_at=data["due_at"], late_per_day=data["late_per_day"],
                             late_max_days=data["late_max_days"], submission_limit=data["submission_limit"],
-                            counts=data["counts"], created_at=self.ctx.clock())
+                            counts=data["counts"], variants=bool(data.get("variants", False)),
+                            created_at=self.ctx.clock())
         try:
             with self.ctx.db().begin() as s:
                 s.add(row)

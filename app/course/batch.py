@@ -81,7 +81,9 @@ class BatchEntry:
     ``submitted_at`` is POSIX seconds when known (a file's modification
     time; zip timestamps carry no time zone and are not used).
     ``submission_id`` identifies a stored submission when the entry is a
-    regrade of one (None for a fresh upload).
+    regrade of one (None for a fresh upload). ``variant`` is the student's
+    numbers for the exercise (None: the book's); the worker grades against
+    them and is given nothing else of how they were chosen.
     """
 
     student_id: str
@@ -90,6 +92,7 @@ class BatchEntry:
     source: str
     submitted_at: float | None = None
     submission_id: int | str | None = None
+    variant: Optional[dict[str, float]] = None
 
     def key(self) -> tuple[str, str]:
         return (self.student_id, self.exercise_id)
@@ -411,7 +414,7 @@ def grade_entry_task(payload: Mapping[str, Any]) -> dict[str, Any]:
     from app.grading.grade import grade
 
     e = payload["entry"]
-    report = grade(e["exercise_id"], e["source"])
+    report = grade(load_exercise(e["exercise_id"], variant=e.get("variant") or None), e["source"])
     return {"status": GRADED, "message": f"{report.score:g} / {report.max_score:g}",
             "metrics": {"report": report.to_dict()}}
 

@@ -11,14 +11,17 @@ from __future__ import annotations
 
 import time
 import uuid
+from dataclasses import replace
 from typing import Any, Callable, Optional
 
 from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 
 from app.course import batch
+from app.course.assignments import assignment_of
 from app.course.catalog import find_exercise
 from app.course.context import CourseContext, CourseError, not_found
+from app.course.variants import variant_values
 from app.store.course_models import CourseJobRow, SubmissionRow
 
 __all__ = ["BatchJobService"]
@@ -29,7 +32,8 @@ _ENDED = ("done", "cancelled", "failed")
 def _entry_dict(entry: Any) -> dict[str, Any]:
     if isinstance(entry, dict):
         return entry
-    return {k: getattr(entry, k, None) for k in ("student_id", "exercise_id", "filename", "source", "submitted_at")}
+    return {k: getattr(entry, k, None) for k in ("student_id", "exercise_id", "filename", "source", "submitted_at",
+                                                "variant")}
 
 
 def _unknown_job(job_id: str) -> CourseError:
@@ -72,9 +76,18 @@ class BatchJobService:
             raise CourseError(422, ("body", "file"), str(exc)) from None
         if not entries:
             raise CourseError(422, ("body", "file"), "the zip holds no submissions")
+        entries = self.with_variants(entries)
         # parse_zip has already refused unknown exercises and invalid student ids, naming the files
         return self._start_job("batch", exercise_id, ("body", "file"), lambda executor: batch.submit_batch(
             executor, entries, label=f"batch upload ({len(entries)} files)"), len(entries))
+
+    def with_variants(self, entries: list[batch.BatchEntry]) -> list[batch.BatchEntry]:
+        """The entries with each student's numbers (from the file's student id) where the exercise's
+        assignment has variants on; the others unchanged (the book's numbers)."""
+        with self.ctx.db()() as s:
+            owner = {e: assignment_of(s, e) for e in {x.exercise_id for x in entries}}
+        return [replace(e, variant=variant_values(self.ctx, owner[e.exercise_id], e.exercise_id, e.student_id))
+                for e in entries]
 
     def regrade(self, exercise_id: str) -> dict[str, Any]:
         """Grade every stored submission of an exercise again with its current checks, as one job."""
@@ -86,7 +99,9 @@ class BatchJobService:
             raise CourseError(409, ("path", "exercise_id"), f"{exercise_id} has no submissions to regrade",
                               "conflict")
         entries = [batch.BatchEntry(student_id=r.student_id, exercise_id=r.exercise_id, filename=f"{r.id}.py",
-                                    source=r.source, submitted_at=r.submitted_at, submission_id=r.id) for r in rows]
+                                    source=r.source, submitted_at=r.submitted_at, submission_id=r.id,
+                                    variant=r.variant or None)  # the numbers it was graded with, not today's
+                   for r in rows]
         return self._start_job("regrade", exercise_id, ("path", "exercise_id"), lambda executor: batch.regrade(
             executor, entries, label=f"regrade {exercise_id}"), len(entries))
 
@@ -238,7 +253,7 @@ class BatchJobService:
                                         submitted_at=float(e.get("submitted_at") or cj.created_at), graded_at=now,
                                         score=score, max_score=max_score,
                                         source=e.get("source", ""), report=report, origin="batch",
-                                        batch_job_id=cj.job_id, batch_idx=idx))
+                                        batch_job_id=cj.job_id, batch_idx=idx, variant=e.get("variant") or None))
                 n += 1
             except IntegrityError:  # recorded meanwhile by a parallel request
                 continue

@@ -9,18 +9,19 @@ from __future__ import annotations
 import logging
 import re
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Mapping, Optional
 
 from sqlalchemy import select
 
 from app.course.assignments import assignment_of, past_due, student_assignment_view
-from app.course.context import CourseContext, Principal, not_found
+from app.course.context import CourseContext, CourseError, Principal, not_found
 from app.course.render import render_statement
+from app.course.variants import playground_link, variant_values
 from app.course.visibility import shown_to_student
 from app.grading import Exercise, ExerciseNotFound, list_exercises, load_exercise
 from app.store.course_models import SubmissionRow
 
-__all__ = ["CatalogService", "find_exercise", "SECTION_TITLES"]
+__all__ = ["CatalogService", "find_exercise", "exercise_for", "SECTION_TITLES"]
 
 log = logging.getLogger("app.course")
 
@@ -50,8 +51,10 @@ def _known_ids() -> list[str]:
     return list_exercises() + (ex.list_examples() if ex is not None else [])
 
 
-def find_exercise(exercise_id: str, loc: tuple[Any, ...] = ("path", "exercise_id")) -> Exercise:
-    """The gradable exercise ``exercise_id``; 404 at ``loc`` naming the known ids when there is none.
+def find_exercise(exercise_id: str, loc: tuple[Any, ...] = ("path", "exercise_id"),
+                  variant: Optional[Mapping[str, Any]] = None) -> Exercise:
+    """The gradable exercise ``exercise_id`` with a variant's numbers; 404 at ``loc`` naming the known ids
+    when there is none.
 
     Parameters
     ----------
@@ -59,13 +62,27 @@ def find_exercise(exercise_id: str, loc: tuple[Any, ...] = ("path", "exercise_id
         The id as the client sent it (only ``[A-Za-z0-9_]`` ids are looked up).
     loc
         Where the id was sent, for the error.
+    variant
+        The numbers to load it with (:mod:`app.course.variants`); None: the book's. Numbers that no longer
+        fit the exercise (stored before its ``[variants]`` changed) are a 409 naming it, not a 500.
     """
     try:
         if not _SAFE_ID.match(exercise_id):
             raise ExerciseNotFound(exercise_id)
-        return load_exercise(exercise_id)
+        return load_exercise(exercise_id) if not variant else load_exercise(exercise_id, variant=dict(variant))
     except ExerciseNotFound:
         raise not_found(loc, f"no exercise {exercise_id!r}; known: {', '.join(_known_ids())}") from None
+    except ValueError as exc:
+        if not variant:
+            raise
+        raise CourseError(409, loc, f"{exercise_id}: these numbers no longer fit the exercise: {exc}",
+                          "conflict") from None
+
+
+def exercise_for(ctx: CourseContext, a: Any, exercise_id: str, student_id: Optional[str]) -> Exercise:
+    """``exercise_id`` with the student's numbers under assignment ``a`` (the book's where
+    :func:`app.course.variants.variant_values` is None: no student, no variants, no variant parameters)."""
+    return find_exercise(exercise_id, variant=variant_values(ctx, a, exercise_id, student_id))
 
 
 def _num_key(number: str) -> tuple:
@@ -144,11 +161,14 @@ class CatalogService:
                     "statement_html": render_statement(e.statement()), "starter": "", "functions": [],
                     "checks": [], "hidden": {"count": 0, "points": 0.0}, "max_score": 0.0,
                     "scenario": e.scenario(), "assignment": None,
-                    "diagram_svg": _diagram(getattr(e, "folder", None))}
-        ex = find_exercise(exercise_id)
+                    "diagram_svg": _diagram(getattr(e, "folder", None)), "variant": None, "playground_url": None}
+        find_exercise(exercise_id)  # 404 before the database is asked
         with self.ctx.db()() as s:
             a = assignment_of(s, exercise_id)
             assignment = student_assignment_view(s, a, exercise_id, p) if a is not None else None
+        # a student of a variant assignment sees their own numbers; everyone else the book's
+        values = variant_values(self.ctx, a, exercise_id, p.student_id if p.is_student else None)
+        ex = find_exercise(exercise_id, variant=values)
         due = past_due(a, self.ctx.clock()) or p.is_instructor
         shown, hidden_n, hidden_pts = [], 0, 0.0
         for c in ex.checks:
@@ -162,4 +182,6 @@ class CatalogService:
                 "statement_html": render_statement(ex.statement()), "starter": ex.starter(),
                 "functions": [{"name": f.name, "signature": f.signature, "doc": f.doc} for f in ex.functions],
                 "checks": shown, "hidden": {"count": hidden_n, "points": hidden_pts}, "max_score": ex.max_score,
-                "scenario": None, "assignment": assignment, "diagram_svg": _diagram(ex.folder)}
+                "scenario": None, "assignment": assignment, "diagram_svg": _diagram(ex.folder),
+                "variant": ex.variant_info() if values is not None else None,
+                "playground_url": playground_link(ex)}

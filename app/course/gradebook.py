@@ -16,6 +16,7 @@ from app.course.batch_jobs import BatchJobService
 from app.course.context import CourseContext, not_found
 from app.grading import list_exercises, load_exercise
 from app.grading.export import GRADEBOOK_FIELDS, write_gradebook
+from app.grading.variants import variant_label
 from app.spreadsheet import write_csv
 from app.store.course_models import AssignmentRow, StudentRow, SubmissionRow
 
@@ -74,7 +75,8 @@ class GradebookService:
             subs: dict[tuple[str, str], list[Any]] = {}
             # Only the columns the grades need: sources and reports stay in the database.
             for r in s.execute(select(SubmissionRow.id, SubmissionRow.student_id, SubmissionRow.exercise_id,
-                                      SubmissionRow.submitted_at, SubmissionRow.score, SubmissionRow.max_score)):
+                                      SubmissionRow.submitted_at, SubmissionRow.score, SubmissionRow.max_score,
+                                      SubmissionRow.variant)):
                 subs.setdefault((r.student_id, r.exercise_id), []).append(r)
         known = {e: load_exercise(e) for e in list_exercises()}
         max_of = {e: ex.max_score for e, ex in known.items()}
@@ -95,12 +97,18 @@ class GradebookService:
                 columns.append(f"{a.id}:{f}")
                 labels[f"{a.id}:{f}"] = f"{a.title or a.id} – {FIELD_LABELS.get(f, f)}" + (
                     f" ({pts})" if f == "score" else "")
-        columns += exercises + ["total"]
+        # an exercise someone was graded on with their own numbers gets a column saying which (issue 15)
+        varied = {x for (_, x), rs in subs.items() if any(r.variant for r in rs)}
+        for e in exercises:
+            columns += [e] + ([f"{e}:variant"] if e in varied else [])
+        columns += ["total"]
         for e in exercises:
             ex = known.get(e)
             name = (f"Ex. {ex.meta.number}" if ex is not None and ex.meta.number
                     else ex.meta.title if ex is not None else e)
             labels[e] = f"{name} ({_points(max_of[e])})" if e in max_of else name
+            if e in varied:
+                labels[f"{e}:variant"] = f"{name} – numbers"
         labels["total"] = "Total"
         rows = []
         for sid in ids:
@@ -126,6 +134,8 @@ class GradebookService:
                 got = counted_submission(subs.get((sid, e), []), primary.get(e))
                 val = None if got is None else round(max(0.0, got[0].score - got[1]), 6)
                 row[e] = val
+                if e in varied:
+                    row[f"{e}:variant"] = variant_label(got[0].variant) if got is not None and got[0].variant else None
                 total += val or 0.0
             row["total"] = round(total, 6)
             rows.append(row)

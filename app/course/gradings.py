@@ -21,10 +21,11 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from typing import Any, Callable, Optional
 
 from app.course.assignments import assignment_of, check_submission_limit, past_due
-from app.course.catalog import find_exercise
+from app.course.catalog import exercise_for, find_exercise
 from app.course.context import CourseContext, CourseError, Principal, not_found
 from app.course.queue import GradingJob, GradingQueue, ProgressFn, QueueRefused
 from app.course.submissions import SubmissionService
+from app.course.variants import variant_values
 from app.course.visibility import display_names, shown_to_student, student_report
 from app.grading import Exercise, GradingUnavailable, Report, default_runner, grade
 from app.store.course_models import SubmissionRow
@@ -259,9 +260,12 @@ class GradingService:
         wait
             True: the student view of the report (plus ``grading``); False: the grading's state at once.
         """
-        ex = find_exercise(exercise_id)
+        find_exercise(exercise_id)
         with self.ctx.db()() as s:
-            due = past_due(assignment_of(s, exercise_id), self.ctx.clock())
+            a = assignment_of(s, exercise_id)
+        due = past_due(a, self.ctx.clock())
+        # a student's visible checks run on their own numbers, as their submission will be graded
+        ex = exercise_for(self.ctx, a, exercise_id, p.student_id if p.is_student else None)
         names = [c.name for c in ex.checks if shown_to_student(c.visibility, due)]
         return await self._queue_grading("run", ex, source, names, due, p, client,
                                          lambda report: student_report(report, due), wait)
@@ -275,12 +279,14 @@ class GradingService:
         time is when it was sent, not when a grader became free: waiting in the queue at a deadline never
         makes a submission late.
         """
-        ex = find_exercise(exercise_id)
+        find_exercise(exercise_id)
         with self.ctx.db()() as s:
             a = assignment_of(s, exercise_id)
             check_submission_limit(s, a, p.student_id, exercise_id)
             due = past_due(a, self.ctx.clock())
         submitted_at = self.ctx.clock()
+        values = variant_values(self.ctx, a, exercise_id, p.student_id)
+        ex = find_exercise(exercise_id, variant=values)
 
         def record(report: Report) -> dict[str, Any]:
             sub_id = uuid.uuid4().hex
@@ -290,7 +296,7 @@ class GradingService:
                 s.add(SubmissionRow(id=sub_id, exercise_id=ex.id, student_id=p.student_id,
                                     submitted_at=submitted_at, graded_at=self.ctx.clock(), score=report.score,
                                     max_score=report.max_score, source=source, report=_json_report(report),
-                                    origin="web"))
+                                    origin="web", variant=values))
             self.ctx.submission_recorded(submission_id=sub_id, student_id=p.student_id, exercise_id=ex.id,
                                          score=report.score, max_score=report.max_score, timestamp=self.ctx.clock())
             return self.submissions.get_submission(sub_id, p)

@@ -19,6 +19,7 @@ from app.course.context import CourseContext, CourseError, Principal, iso_utc, n
 from app.course.visibility import student_report, with_error_lines
 from app.grading import Report
 from app.grading.export import to_gradescope, to_prairielearn
+from app.grading.variants import variant_label
 from app.store.course_models import StudentRow, SubmissionRow
 
 __all__ = ["SubmissionService"]
@@ -49,7 +50,10 @@ class SubmissionService:
         out = {"id": row.id, "exercise_id": row.exercise_id, "student_id": row.student_id,
                "submitted_at": iso_utc(row.submitted_at), "late": late, "days_late": days, "penalty": penalty,
                "raw_score": row.score, "score": round(max(0.0, row.score - penalty), 6),
-               "max_score": row.max_score, "origin": row.origin, "assignment_id": a.id if a is not None else None}
+               "max_score": row.max_score, "origin": row.origin, "assignment_id": a.id if a is not None else None,
+               # the student's own numbers (issue 15): to its owner and the instructor only, like the rest
+               "variant": ({"values": dict(row.variant), "label": variant_label(row.variant)} if row.variant
+                           else None)}
         if with_source:
             report = Report.from_dict(row.report)
             out["source"] = row.source
@@ -114,8 +118,16 @@ class SubmissionService:
         latest = {r.student_id: r for r in rows}  # the last one per student wins
         sources = {r.id: r.source for r in latest.values()}
         who = {r.id: r.student_id for r in latest.values()}
+        numbers = {r.id: r.variant or None for r in latest.values()}
         pairs = similarity.similarity_pairs(sources, threshold=threshold, starter=ex.starter())
-        return {"exercise_id": exercise_id, "threshold": threshold, "compared": len(sources),
-                "pairs": [{"a": {"submission_id": a, "student_id": who[a]},
-                           "b": {"submission_id": b, "student_id": who[b]}, "similarity": round(float(sim), 4)}
-                          for a, b, sim in pairs]}
+        out = []
+        for a, b, sim in pairs:
+            # The same code for different numbers (issue 15): one of them at least answers someone else's
+            # exercise, the mark of a copied answer.
+            differ = numbers[a] is not None and numbers[b] is not None and numbers[a] != numbers[b]
+            out.append({"a": {"submission_id": a, "student_id": who[a], "variant": numbers[a]},
+                        "b": {"submission_id": b, "student_id": who[b], "variant": numbers[b]},
+                        "similarity": round(float(sim), 4), "different_numbers": differ,
+                        "flag": ("the same code handed in for different numbers" if differ and sim >= 0.999
+                                 else "similar code for different numbers" if differ else None)})
+        return {"exercise_id": exercise_id, "threshold": threshold, "compared": len(sources), "pairs": out}

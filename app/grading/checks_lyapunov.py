@@ -327,6 +327,11 @@ def _rate(ctx: "Context", name: str, s: _Setup, x: np.ndarray, v0: float) -> tup
 
 
 # -- implementations --------------------------------------------------------------------------------
+def _diag(values: list[float]) -> str:
+    """``diag(40, 20)``: a diagonal gain as feedback names it."""
+    return "diag(" + ", ".join(f"{v:g}" for v in values) + ")"
+
+
 def _run_control_law(check: LyapunovControlLawCheck, ctx: "Context") -> CheckResult:
     s = _Setup(check, ctx)
     xs = s.draw(ctx.rng, check.samples, structured=False)
@@ -352,8 +357,9 @@ def _run_control_law(check: LyapunovControlLawCheck, ctx: "Context") -> CheckRes
                                float(np.max(np.abs(need))) + 1.0)
     i = int(np.argmax(err / np.maximum(bound, 1e-300)))
     head = "; ".join(explained) if explained else f"control() is not the law of {law}"
+    # the gains are named with their numbers: with per-student variants they differ between students
     msg = (f"{head}: at {s.where(xs[i])} (goal theta_d = {_checks._fmt(s.goal)}) you give "
-           f"tau = {_checks._fmt(got[i])}, the law "
+           f"tau = {_checks._fmt(got[i])}, the law with K_p = {_diag(check.kp)} and K_v = {_diag(check.kv)} "
            f"gives {_checks._fmt(need[i])} ({int(bad.sum())} of {check.samples} sampled states differ)")
     return CheckResult(check.name, check.type, 0.0, check.points, False, msg, check.visibility)
 

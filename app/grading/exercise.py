@@ -5,6 +5,11 @@
     [exercise]            # id, title, section, kind, model, params, state_names, param_args, time_limit
     [[functions]]         # name, signature, doc: what the submission must define
     [[checks]]            # name, type, points, visibility, then the type's own fields
+    [variants]            # optional: per-student numbers and their constraints (app.grading.variants)
+
+Every string of the file (and the statement) may hold ``{{name}}`` placeholders of the variant's
+parameters: :func:`load_exercise` fills them with a variant's numbers (the book's by default) before
+the file is validated, so the plant, every check and the statement agree.
 
 It may hold hidden parameters: serve only statement.md and starter.py to
 students, never checks.toml or anything under solutions/.
@@ -21,6 +26,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from app.dynamics import get_model
 from app.grading.checks import CheckSpec
+from app.grading.variants import VariantSpec, substitute, substitute_text, variant_label
 
 __all__ = ["EXERCISES_DIR", "SOLUTIONS_DIR", "ExerciseMeta", "FunctionSpec", "Exercise", "load_exercise",
            "list_exercises", "ExerciseNotFound"]
@@ -67,13 +73,31 @@ class _ChecksFile(_Spec):
 
 
 class Exercise:
-    """A loaded exercise: metadata, required functions, checks and its folder."""
+    """A loaded exercise: metadata, required functions, checks and its folder, for one variant.
 
-    def __init__(self, spec: _ChecksFile, folder: Path):
+    ``variant_spec`` is the exercise's ``[variants]`` table; ``variant`` the numbers it was loaded
+    with (every parameter; the book's unless another variant was asked for).
+    """
+
+    def __init__(self, spec: _ChecksFile, folder: Path, variant_spec: VariantSpec | None = None,
+                 variant: dict[str, float] | None = None):
         self.meta = spec.exercise
         self.functions = spec.functions
         self.checks = spec.checks
         self.folder = folder
+        self.variant_spec = variant_spec or VariantSpec()
+        self.variant: dict[str, float] = dict(variant or {})
+
+    @property
+    def is_book_variant(self) -> bool:
+        """Whether these are the book's numbers (always so for an exercise without variants)."""
+        return self.variant == self.variant_spec.book()
+
+    def variant_info(self) -> dict[str, Any] | None:
+        """``{"values", "label", "book"}`` of the loaded variant, or None for an exercise without variants."""
+        if not self.variant_spec.parametric:
+            return None
+        return {"values": dict(self.variant), "label": variant_label(self.variant), "book": self.is_book_variant}
 
     @property
     def id(self) -> str:
@@ -88,10 +112,12 @@ class Exercise:
         return float(sum(c.points for c in self.checks))
 
     def statement(self) -> str:
-        return (self.folder / "statement.md").read_text()
+        """statement.md with the variant's numbers in its ``{{...}}`` placeholders."""
+        return substitute_text((self.folder / "statement.md").read_text(), self.variant)
 
     def starter(self) -> str:
-        return (self.folder / "starter.py").read_text()
+        """starter.py with the variant's numbers in its ``{{...}}`` placeholders (its docstrings name them)."""
+        return substitute_text((self.folder / "starter.py").read_text(), self.variant)
 
     def solution_path(self) -> Path:
         return SOLUTIONS_DIR / f"{self.id}.py"
@@ -101,17 +127,30 @@ class Exercise:
 
 
 _ADAPTER = TypeAdapter(_ChecksFile)
+_VARIANTS = TypeAdapter(VariantSpec)
 
 
-def load_exercise(exercise_id: str | Path, root: Path | None = None) -> Exercise:
-    """Load and validate ``exercises/<exercise_id>/checks.toml`` (or a folder path).
+def load_exercise(exercise_id: str | Path, root: Path | None = None,
+                  variant: dict[str, Any] | None = None) -> Exercise:
+    """Load and validate ``exercises/<exercise_id>/checks.toml`` (or a folder path) for one variant.
+
+    Parameters
+    ----------
+    exercise_id
+        The folder name (or the folder).
+    root
+        Where the exercise folders are (default :data:`EXERCISES_DIR`).
+    variant
+        Numbers for (some of) the ``[variants]`` parameters; the others, and all of them when None,
+        are the book's.
 
     Raises
     ------
     ExerciseNotFound
         If there is no such folder.
     ValueError
-        If checks.toml is malformed; the message names the field.
+        If checks.toml is malformed, or ``variant`` names an unknown parameter or breaks a
+        constraint; the message names the field.
     """
     folder = Path(exercise_id) if isinstance(exercise_id, Path) else (root or EXERCISES_DIR) / str(exercise_id)
     path = folder / "checks.toml"
@@ -119,15 +158,19 @@ def load_exercise(exercise_id: str | Path, root: Path | None = None) -> Exercise
         raise ExerciseNotFound(f"unknown exercise {str(exercise_id)!r}; known: {', '.join(list_exercises(root))}")
     try:
         data = tomllib.loads(path.read_text())
-        spec = _ADAPTER.validate_python(data)
+        variant_spec = _VARIANTS.validate_python(data.pop("variants", {}))
+        values = variant_spec.resolve(variant)
+        spec = _ADAPTER.validate_python(substitute(data, values))
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: {exc}") from None
     except ValidationError as exc:
         parts = [".".join(str(x) for x in e["loc"]) + ": " + e["msg"] for e in exc.errors()]
         raise ValueError(f"{path}: " + "; ".join(parts)) from None
+    except ValueError as exc:  # a variant that names an unknown parameter, breaks a constraint, a bad placeholder
+        raise ValueError(f"{path}: {exc}") from None
     if spec.exercise.id != folder.name:
         raise ValueError(f"{path}: exercise.id {spec.exercise.id!r} must equal the folder name {folder.name!r}")
-    return Exercise(spec, folder)
+    return Exercise(spec, folder, variant_spec, values)
 
 
 def list_exercises(root: Path | None = None) -> list[str]:

@@ -61,11 +61,14 @@ from app.grading.report import CheckResult, Report
 from app.spreadsheet import write_csv
 
 __all__ = ["to_gradescope", "to_prairielearn", "CHECK_DESCRIPTIONS", "describe_check", "GRADEBOOK_FIELDS",
-           "gradebook_row", "write_gradebook"]
+           "gradebook_row", "write_gradebook", "VARIANT_FIELD"]
 
 #: Columns of the gradebook CSV.
 GRADEBOOK_FIELDS = ["student_id", "last_name", "first_name", "email", "raw_score", "late_submission_penalty",
                     "score", "max_score"]
+
+#: The optional last gradebook column: the numbers a submission was graded against (per-student variants).
+VARIANT_FIELD = "variant"
 
 #: What each check type (the registry of :data:`app.grading.checks.CHECK_TYPES`) tests, as a sentence.
 CHECK_DESCRIPTIONS: dict[str, str] = {
@@ -143,11 +146,16 @@ def to_gradescope(report: Report) -> dict[str, Any]:
                    f"graded now, shown with the total after the due date")
     else:
         summary = f"{report.title}: {report.score:g} / {report.max_score:g}"
+    if report.variant is not None:
+        summary += f"\nYour numbers: {report.variant_label()}"
     if report.load_error:
         summary += f"\n{report.load_problem()}"
-    return {"score": report.score, "max_score": report.max_score, "execution_time": report.execution_time,
-            "output": summary, "output_format": "text", "visibility": "after_due_date" if held else "visible",
-            "stdout_visibility": "hidden", "tests": tests}
+    out = {"score": report.score, "max_score": report.max_score, "execution_time": report.execution_time,
+           "output": summary, "output_format": "text", "visibility": "after_due_date" if held else "visible",
+           "stdout_visibility": "hidden", "tests": tests}
+    if report.variant is not None:  # Gradescope keeps extra_data with the result for the instructor
+        out["extra_data"] = {"variant": dict(report.variant)}
+    return out
 
 
 def to_prairielearn(report: Report) -> dict[str, Any]:
@@ -163,8 +171,13 @@ def to_prairielearn(report: Report) -> dict[str, Any]:
               "message": c.message, "output": ""} for c in view.checks]
     message = (view.load_problem() if view.load_error
                else f"{view.score:g} / {view.max_score:g} points")
-    return {"gradable": True, "score": min(1.0, max(0.0, score)), "message": message,
-            "output": view.to_text(), "tests": tests}
+    if view.variant is not None:
+        message += f" (your numbers: {view.variant_label()})"
+    out = {"gradable": True, "score": min(1.0, max(0.0, score)), "message": message,
+           "output": view.to_text(), "tests": tests}
+    if view.variant is not None:
+        out["variant"] = dict(view.variant)
+    return out
 
 
 def gradebook_row(report: Report, student: Mapping[str, str], late_penalty: float = 0.0) -> dict[str, Any]:
@@ -174,11 +187,17 @@ def gradebook_row(report: Report, student: Mapping[str, str], late_penalty: floa
         raise ValueError(f"student is missing {', '.join(missing)}")
     if not 0.0 <= late_penalty <= report.max_score:
         raise ValueError(f"late_penalty must be in [0, {report.max_score:g}], got {late_penalty}")
-    return {**{k: student[k] for k in GRADEBOOK_FIELDS[:4]}, "raw_score": report.score,
-            "late_submission_penalty": late_penalty, "score": round(max(0.0, report.score - late_penalty), 6),
-            "max_score": report.max_score}
+    row = {**{k: student[k] for k in GRADEBOOK_FIELDS[:4]}, "raw_score": report.score,
+           "late_submission_penalty": late_penalty, "score": round(max(0.0, report.score - late_penalty), 6),
+           "max_score": report.max_score}
+    if report.variant is not None:
+        row[VARIANT_FIELD] = report.variant_label()
+    return row
 
 
 def write_gradebook(rows: Iterable[Mapping[str, Any]]) -> str:
-    """The rows as CSV text with the :data:`GRADEBOOK_FIELDS` header (formula-like text neutralised)."""
-    return write_csv(GRADEBOOK_FIELDS, ([r.get(f, "") for f in GRADEBOOK_FIELDS] for r in rows))
+    """The rows as CSV text with the :data:`GRADEBOOK_FIELDS` header (formula-like text neutralised), and a
+    last :data:`VARIANT_FIELD` column when some row was graded against a variant."""
+    rows = list(rows)
+    fields = GRADEBOOK_FIELDS + ([VARIANT_FIELD] if any(r.get(VARIANT_FIELD) for r in rows) else [])
+    return write_csv(fields, ([r.get(f, "") for f in fields] for r in rows))

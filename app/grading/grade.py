@@ -26,7 +26,13 @@ def _fail_all(exercise: Exercise, message: str, start: float, load_error: str | 
               checks: list | None = None) -> Report:
     checks = tuple(CheckResult(c.name, c.type, 0.0, c.points, False, message, c.visibility)
                    for c in (exercise.checks if checks is None else checks))
-    return Report(exercise.id, exercise.meta.title, checks, round(time.monotonic() - start, 3), load_error)
+    return Report(exercise.id, exercise.meta.title, checks, round(time.monotonic() - start, 3), load_error,
+                  _variant(exercise))
+
+
+def _variant(exercise: Exercise) -> dict[str, float] | None:
+    """The numbers a report records: a student's variant's; None for the book's (as a submission's ``variant``)."""
+    return None if exercise.is_book_variant else dict(exercise.variant)
 
 
 def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
@@ -200,7 +206,7 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
     results = [by_name[c.name] for c in checks]
     finished[0] = len(checks)
     tell(None)
-    return Report(ex.id, ex.meta.title, tuple(results), round(time.monotonic() - start, 3))
+    return Report(ex.id, ex.meta.title, tuple(results), round(time.monotonic() - start, 3), variant=_variant(ex))
 
 
 def grade_file(exercise: Exercise | str, path: str | Path, runner: Runner | None = None) -> Report:

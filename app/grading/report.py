@@ -42,6 +42,8 @@ class Report:
 
     ``load_error`` is set when the file could not be loaded at all (syntax
     error, exception at import, time-out); every check then fails with it.
+    ``variant`` holds the numbers of an exercise with variants that it was
+    graded against (:mod:`app.grading.variants`; None for other exercises).
     """
 
     exercise_id: str
@@ -49,6 +51,7 @@ class Report:
     checks: tuple[CheckResult, ...]
     execution_time: float = 0.0
     load_error: str | None = None
+    variant: dict[str, float] | None = None
 
     @property
     def score(self) -> float:
@@ -84,12 +87,21 @@ class Report:
         fields = CheckResult.__dataclass_fields__
         checks = tuple(CheckResult(**{k: v for k, v in c.items() if k in fields}) for c in d.get("checks", []))
         return cls(d["exercise_id"], d.get("title", ""), checks, float(d.get("execution_time") or 0.0),
-                   d.get("load_error"))
+                   d.get("load_error"), d.get("variant"))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"exercise_id": self.exercise_id, "title": self.title, "score": self.score,
-                "max_score": self.max_score, "execution_time": self.execution_time,
-                "load_error": self.load_error, "checks": [c.to_dict() for c in self.checks]}
+        out = {"exercise_id": self.exercise_id, "title": self.title, "score": self.score,
+               "max_score": self.max_score, "execution_time": self.execution_time,
+               "load_error": self.load_error, "checks": [c.to_dict() for c in self.checks]}
+        if self.variant is not None:  # only exercises with variants carry the key
+            out["variant"] = dict(self.variant)
+        return out
+
+    def variant_label(self) -> str:
+        """The numbers graded against as one line (``"m = 3, g0 = -9"``), or "" without a variant."""
+        from app.grading.variants import variant_label  # (the one formatting of a variant)
+
+        return variant_label(self.variant or {})
 
     def load_problem(self) -> str:
         """Why the file could not be used, as one sentence (``load_error`` capitalised), or ""."""
@@ -100,6 +112,8 @@ class Report:
         """A plain-text summary for the command line."""
         lines = [f"{self.exercise_id}: {self.title}", f"score {self.score:g} / {self.max_score:g}"
                  f"  ({self.execution_time:.1f} s)"]
+        if self.variant is not None:
+            lines.append("  numbers: " + self.variant_label())
         if self.load_error:
             lines.append(f"  {self.load_problem()}")
         for c in self.checks:

@@ -14,6 +14,7 @@ import zlib
 from typing import Any, Optional
 
 from sqlalchemy import JSON, Boolean, Float, Index, Integer, LargeBinary, String, Text, UniqueConstraint
+from sqlalchemy import false as sa_false
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import Mapped, mapped_column
 from sqlalchemy.types import TypeDecorator
@@ -97,6 +98,8 @@ class AssignmentRow(Base):
     submission_limit: Mapped[Optional[int]] = mapped_column(Integer, nullable=True)
     counts: Mapped[str] = mapped_column(String(8), default="best")
     created_at: Mapped[float] = mapped_column(Float)
+    #: Per-student numbers for its exercises with ``[variants]`` (issue 15); off: the book's numbers for all.
+    variants: Mapped[bool] = mapped_column(Boolean, default=False, server_default=sa_false())
 
 
 class SubmissionRow(Base):
@@ -119,6 +122,9 @@ class SubmissionRow(Base):
     batch_job_id: Mapped[Optional[str]] = mapped_column(String(36), nullable=True)
     batch_idx: Mapped[Optional[int]] = mapped_column(Integer, nullable=True)
     regraded: Mapped[bool] = mapped_column(Boolean, default=False)
+    #: The variant's numbers it was graded with (``{name: value}``; None: the book's), kept so a regrade
+    #: uses the same ones and the instructor sees them.
+    variant: Mapped[Optional[Any]] = mapped_column(JSON, nullable=True)
 
 
 class CourseJobRow(Base):

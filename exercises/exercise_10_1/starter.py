@@ -19,5 +19,5 @@ def beta(theta: float, thd: float) -> float:
 
 
 def gains() -> tuple[float, float]:
-    """(kp, kv) of the servo law tau' = thdd_d + kv edot + kp e: critically damped, k_CL = 10."""
+    """(kp, kv) of the servo law tau' = thdd_d + kv edot + kp e: critically damped, k_CL = {{k_cl}}."""
     raise NotImplementedError("write gains()")

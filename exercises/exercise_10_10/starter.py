@@ -1,4 +1,4 @@
-"""Exercise 10.10: control of f = 5 x xd + 2 xdd - 12, critically damped with closed-loop stiffness 20.
+"""Exercise 10.10: control of f = {{v_cross}} x xd + {{m}} xdd - {{-g0}}, critically damped with closed-loop stiffness {{k_cl}}.
 
 The grader builds f = alpha * (xdd_d + kv * edot + kp * e) + beta, e = x_d - x, from your
 functions and runs it on the true system at 1 kHz.
@@ -18,5 +18,5 @@ def beta(x: float, xd: float) -> float:
 
 
 def gains() -> tuple[float, float]:
-    """(kp, kv) for closed-loop stiffness 20, critically damped."""
+    """(kp, kv) for closed-loop stiffness {{k_cl}}, critically damped."""
     raise NotImplementedError("write gains()")

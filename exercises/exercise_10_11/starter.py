@@ -9,8 +9,8 @@ import numpy as np
 from lab import TwoLinkArm
 
 arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)  # arm.mass_matrix(q), arm.gravity(q), ...
-KP = np.array([40.0, 20.0])  # diagonal of Kp [N m/rad]
-KV = 10.0                    # Kv = KV * I [1/s]
+KP = np.array([{{kp1:.1f}}, {{kp2:.1f}}])  # diagonal of Kp [N m/rad]
+KV = {{kv:.1f}}                    # Kv = KV * I [1/s]
 
 # Proof:
 #

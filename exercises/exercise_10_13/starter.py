@@ -9,8 +9,8 @@ import numpy as np
 from lab import TwoLinkArm
 
 arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)  # arm.mass_matrix(q), arm.gravity(q), ...
-KP = np.array([50.0, 50.0])  # diagonal of Kp [1/s^2] (it acts inside M[...])
-KV = 14.0                    # Kv = KV * I [1/s]
+KP = np.array([{{kp:.1f}}, {{kp:.1f}}])  # diagonal of Kp [1/s^2] (it acts inside M[...])
+KV = {{kv:.1f}}                    # Kv = KV * I [1/s]
 
 # Proof:
 #

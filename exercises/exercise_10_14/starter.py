@@ -10,8 +10,8 @@ from lab import TwoLinkArm
 
 arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)  # the true arm: arm.mass_matrix(q), arm.gravity(q)
 arm_hat = arm.with_params(m1=1.5, m2=1.4)  # the controller's estimate: M_hat(q) = arm_hat.mass_matrix(q)
-KP = np.array([50.0, 50.0])  # diagonal of Kp [1/s^2] (it acts inside M_hat[...])
-KV = 14.0                    # Kv = KV * I [1/s]
+KP = np.array([{{kp:.1f}}, {{kp:.1f}}])  # diagonal of Kp [1/s^2] (it acts inside M_hat[...])
+KV = {{kv:.1f}}                    # Kv = KV * I [1/s]
 
 # Proof:
 #

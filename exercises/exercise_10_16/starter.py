@@ -11,8 +11,8 @@ from lab import TwoLinkArm
 
 arm = TwoLinkArm(m1=2.0, m2=1.0, l1=0.5, l2=0.5, g=9.8)
 X_D = np.array([0.5, 0.4])       # the tool's goal [m]
-KP = np.array([300.0, 300.0])    # diagonal of the Cartesian stiffness Kp [N/m]
-KV = np.array([30.0, 30.0])      # diagonal of the Cartesian damping Kv [N s/m]
+KP = np.array([{{kp:.1f}}, {{kp:.1f}}])    # diagonal of the Cartesian stiffness Kp [N/m]
+KV = np.array([{{kv:.1f}}, {{kv:.1f}}])      # diagonal of the Cartesian damping Kv [N s/m]
 
 # Proof:
 #

@@ -1,4 +1,4 @@
-"""Exercise 10.2: alpha-beta partitioned control of tau = 5 theta thd + 2 thdd - 13 thd^3 + 5.
+"""Exercise 10.2: alpha-beta partitioned control of tau = {{v_cross}} theta thd + {{m}} thdd - {{-v_cube}} thd^3 + {{g0}}.
 
 The grader builds tau = alpha * (thdd_d + kv * edot + kp * e) + beta, e = theta_d - theta,
 from your functions and runs it on the true system at 1 kHz.
@@ -18,5 +18,5 @@ def beta(theta: float, thd: float) -> float:
 
 
 def gains() -> tuple[float, float]:
-    """(kp, kv): critically damped with k_CL = 10."""
+    """(kp, kv): critically damped with k_CL = {{k_cl}}."""
     raise NotImplementedError("write gains()")

@@ -34,5 +34,5 @@ def beta(q: np.ndarray, qd: np.ndarray, m1: float, m2: float, l1: float, l2: flo
 
 
 def gains() -> tuple[np.ndarray, np.ndarray]:
-    """(kp, kv): diagonals of Kp and Kv of the Cartesian servo law, critically damped with k_CL = 100."""
+    """(kp, kv): diagonals of Kp and Kv of the Cartesian servo law, critically damped with k_CL = {{k_cl}}."""
     raise NotImplementedError("write gains")

@@ -16,5 +16,5 @@ def beta(x: np.ndarray, xd: np.ndarray, m1: float, m2: float, k1: float, b1: flo
 
 
 def gains() -> tuple[np.ndarray, np.ndarray]:
-    """(kp, kv): diagonals of Kp and Kv, critically damped with k_CL = 25."""
+    """(kp, kv): diagonals of Kp and Kv, critically damped with k_CL = {{k_cl}}."""
     raise NotImplementedError("write gains")

@@ -33,6 +33,7 @@ function showExercise(ex) {
   if (ex.diagram_svg) { $("diagram").innerHTML = ex.diagram_svg; $("diagram-box").hidden = false; }
   $("ex-layout").hidden = false;
   if (ex.kind === "example") { showExample(ex); return; }
+  showVariant(ex);
 
   if (ex.functions && ex.functions.length) {
     $("functions").replaceChildren(...ex.functions.map((f) => el("li", {}, el("code", {}, f.signature || f.name),
@@ -153,6 +154,21 @@ async function queued(url, source) {
     showWait(g);
     await sleep(g.state === "queued" ? 1000 : 500);
     g = await getJSON(g.status_url);
+  }
+}
+
+/** Per-student numbers (issue 15): say whose numbers the statement shows, and link the playground to that plant
+ *  (the server builds the link, a #s= share link of the playground, from the same numbers as the checks). */
+function showVariant(ex) {
+  const v = ex.variant;
+  if (v && !v.book) {
+    $("variant-note").textContent = `These are your own numbers (${v.label}); other students have different ones. Your submissions are graded with them.`;
+    $("variant-note").hidden = false;
+  }
+  if (ex.playground_url) {
+    $("try-link").href = ex.playground_url;
+    $("try-link").textContent = v ? "Try my numbers in the playground" : "Try this plant in the playground";
+    $("try-numbers").hidden = false;
   }
 }
 
