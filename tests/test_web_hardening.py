@@ -69,9 +69,11 @@ def test_gradebook_csvs_of_a_hostile_roster(tmp_path):
                 assert part in joined, (url, part, text)
             rows = list(csv.DictReader(io.StringIO(text)))
             assert len(rows) == len(HOSTILE)
-            # numbers stay numbers
+            # numbers stay numbers: nothing was submitted, so the scores are blank (as in Gradescope and
+            # PrairieLearn) and the maximum is a number
             score_col = "score" if "assignment" in url else "hw1:score"
-            assert all(float(r[score_col]) == 0.0 for r in rows)
+            max_col = "max_score" if "assignment" in url else "hw1:max_score"
+            assert all(r[score_col] == "" and float(r[max_col]) > 0 for r in rows)
 
 
 def test_a_bare_carriage_return_in_a_roster_ends_a_line_instead_of_a_500(tmp_path):
