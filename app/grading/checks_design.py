@@ -56,7 +56,8 @@ from app.grading.expr import Term, diagnose_terms
 from app.grading.references import simulate_trusted
 from app.grading.report import CheckResult
 from app.grading.runner import Session, StudentTimeout
-from app.sim.simulator import SimResult, simulate
+from app.sim.scenario import simulate_auto
+from app.sim.simulator import SimResult
 
 __all__ = ["CartesianModelCheck", "CartesianDampedCheck", "SensitivityCheck", "RateCase", "UpdateRateCheck",
            "PlausibilityAnswerCheck", "DESIGN_CHECK_TYPES", "StudentCartesian", "dual_rate_extra_error"]
@@ -531,7 +532,7 @@ def _rate_run(form: str, model: str, params: tuple, offset: tuple, amplitude: tu
         ctrl = (CartesianDecoupling(plant, gains, dt) if model_rate is None
                 else DualRateCartesianDecoupling(plant, {**gains, "model_rate": model_rate}, dt))
     q0, qd0, _ = traj.evaluate(0.0)
-    res: SimResult = simulate(plant, ctrl, traj, q0, qd0, duration, servo_rate)
+    res: SimResult = simulate_auto(plant, ctrl, traj, q0, qd0, duration, servo_rate)  # compiled when ready
     if not res.ok:
         raise RuntimeError(f"dual-rate reference run failed: {res.message}")
     e = res.error if form == "joint" else res.signals["task_error"]

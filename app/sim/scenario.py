@@ -33,7 +33,7 @@ from app.sim.trajectories import TrajectorySpec
 
 __all__ = ["Scenario", "ModelSpec", "EstimateSpec", "ControllerSpec", "InitialState", "NoiseSpec",
            "BuiltScenario", "run_scenario", "resolve_engine", "fast_path_supports", "hybrid_supports", "MAX_TICKS",
-           "Engine", "tick_count", "tick_limit_message"]
+           "Engine", "tick_count", "tick_limit_message", "auto_engine", "simulate_auto"]
 
 #: Which implementation runs a scenario (the results agree to 1e-12, tests/test_fast_path.py).
 Engine = Literal["auto", "fast", "hybrid", "plain"]
@@ -255,17 +255,56 @@ def hybrid_supports(scenario: Scenario, built: "BuiltScenario | None" = None) ->
     return supports_plant(built.plant, _options(scenario))
 
 
+def auto_engine(plant: Model, controller: Controller,
+                options: dict[str, Any] | None = None) -> Literal["fast", "hybrid", "plain"]:
+    """The fastest engine that can run ``controller`` on ``plant`` now, without waiting for a compilation.
+
+    The compiled loop when it supports the pair and its machine code is ready (compiled in this process or
+    held by numba's disk cache, :func:`app.sim.fast.is_ready`); for a controller it does not know (a
+    student's, a subclass) on a compiled plant, the compiled plant around the Python controller
+    (``"hybrid"``); else the plain loop. All three give the plain loop's run to 1e-12 (tests/test_fast_path.py).
+    """
+    try:
+        from app.sim.fast import is_ready, supports
+        from app.sim.fast.hybrid import supports_plant
+    except ImportError:  # numba is not installed
+        return "plain"
+    if supports(plant, controller, options):
+        return "fast" if is_ready(plant, load=True) else "plain"
+    if supports_plant(plant, options) and is_ready(plant, load=True):
+        return "hybrid"
+    return "plain"
+
+
+def _runner(engine: Literal["fast", "hybrid", "plain"]):
+    if engine == "fast":
+        from app.sim.fast import simulate_fast
+        return simulate_fast
+    if engine == "hybrid":
+        from app.sim.fast.hybrid import simulate_hybrid
+        return simulate_hybrid
+    return simulate
+
+
+def simulate_auto(plant: Model, controller: Controller, trajectory: Any, q0: Any, qd0: Any, duration: float,
+                  servo_rate: float, **options: Any) -> SimResult:
+    """:func:`app.sim.simulator.simulate` on the engine :func:`auto_engine` picks (same arguments, same run).
+
+    For trusted runs outside a :class:`Scenario` (a check's reference runs), so that they are as fast as the
+    scenarios' without ever compiling on the caller's path.
+    """
+    run = _runner(auto_engine(plant, controller, options))
+    return run(plant, controller, trajectory, q0, qd0, duration, servo_rate, **options)
+
+
 def resolve_engine(scenario: Scenario, controller: Controller | None = None, engine: Engine | None = None,
                    built: "BuiltScenario | None" = None) -> Literal["fast", "hybrid", "plain"]:
     """The engine :func:`run_scenario` will use: ``"fast"``, ``"hybrid"`` or ``"plain"``.
 
-    ``engine`` (default: the scenario's ``engine`` field) ``"auto"`` means the
-    compiled loop when it supports the run *and* is compiled already, in this
-    process or in numba's disk cache (:func:`app.sim.fast.is_ready`); for a
-    controller the compiled loop does not know (a student's, a subclass) on a
-    plant it does, the compiled plant with the Python controller
-    (``"hybrid"``, :func:`app.sim.fast.hybrid.simulate_hybrid`); else the
-    plain loop. "auto" never waits for a compilation.
+    ``engine`` (default: the scenario's ``engine`` field) ``"auto"`` is :func:`auto_engine`: the compiled
+    loop when it supports the run *and* is compiled already, the compiled plant with the Python controller
+    for a controller the compiled loop does not know, else the plain loop; "auto" never waits for a
+    compilation.
 
     Raises
     ------
@@ -284,21 +323,12 @@ def resolve_engine(scenario: Scenario, controller: Controller | None = None, eng
             raise ValueError(f"engine='hybrid' does not support model {scenario.model.name!r} with integrator "
                              f"{scenario.integrator!r}; use 'auto' or 'plain'")
         return "hybrid"
-    if not fast_path_supports(scenario, built, ctl):
-        if engine == "fast":
+    if engine == "fast":
+        if not fast_path_supports(scenario, built, ctl):
             raise ValueError(f"engine='fast' does not support model {scenario.model.name!r} with controller "
                              f"{type(ctl).__name__} and integrator {scenario.integrator!r}; use 'auto' or 'plain'")
-        if hybrid_supports(scenario, built):
-            from app.sim.fast import is_ready
-
-            if is_ready(built.plant, load=True):
-                return "hybrid"
-        return "plain"
-    if engine == "fast":
         return "fast"
-    from app.sim.fast import is_ready
-
-    return "fast" if is_ready(built.plant, load=True) else "plain"
+    return auto_engine(built.plant, ctl, _options(scenario))
 
 
 def run_scenario(scenario: Scenario, controller: Controller | None = None,
@@ -324,12 +354,6 @@ def run_scenario(scenario: Scenario, controller: Controller | None = None,
     """
     built = scenario.build()
     ctl = controller if controller is not None else built.controller
-    chosen = resolve_engine(scenario, ctl, engine, built)
-    if chosen == "fast":
-        from app.sim.fast import simulate_fast as run
-    elif chosen == "hybrid":
-        from app.sim.fast.hybrid import simulate_hybrid as run
-    else:
-        run = simulate
+    run = _runner(resolve_engine(scenario, ctl, engine, built))
     return run(built.plant, ctl, scenario.trajectory, built.q0, built.qd0, scenario.duration,
                scenario.servo_rate, **_options(scenario))

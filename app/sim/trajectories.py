@@ -37,7 +37,6 @@ from typing import Annotated, Any, ClassVar, Literal, Optional, Union
 
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PrivateAttr, TypeAdapter
-from scipy.interpolate import CubicSpline
 
 from app.arms.base import InputError
 from app.sim.cartesian import CartesianTrajectory
@@ -582,6 +581,8 @@ class SampledTrajectory(Trajectory):
             k = int(np.argmax(gaps <= 0))
             raise ValueError(f"t must be strictly increasing, but t[{k + 1}] = {t[k + 1]} "
                              f"<= t[{k}] = {t[k]}")
+        from scipy.interpolate import CubicSpline  # here: scipy.interpolate costs 0.4 s at every CLI start
+
         spline = CubicSpline(t, q, axis=0, bc_type=self.bc_type)
         # CubicSpline.c[k, i] multiplies (t - t_i)^(3 - k): reverse to ascending powers.
         coef = np.transpose(spline.c[::-1], (1, 0, 2))

@@ -236,8 +236,11 @@ def test_playground_live_mode_asks_only_for_what_it_shows(page, server):
     assert "frames" not in body and "qdd" not in body and "qd" not in body and len(body["t"]) == 400
     assert sorted(body) == sorted(["status", "message", "t_stop", "servo_rate", "points", "engine", "model", "t", "q",
                                    "q_d", "error", "tau", "signals", "metrics", "ideal_error", "lyapunov"])
-    # the plots and the table follow: B is the live run (kp = 400), A the run before it
-    wait_js(page, "window.lab.runs.B.scenario.controller.params.kp === 400 && window.lab.runs.B.live", timeout=30_000)
+    # the plots and the table follow: B is the live run of the last change (kp = 400, kv = 40), A the run before
+    # it. Each fill may start its own live run (when the page is slow the two fall outside one debounce), so the
+    # wait is for the last one: after it nothing else is coming that could make the 3-D motion stale again.
+    wait_js(page, "window.lab.runs.B.live && window.lab.runs.B.scenario.controller.params.kp === 400"
+                  " && window.lab.runs.B.scenario.controller.params.kv === 40", timeout=30_000)
     heads = page.eval_on_selector_all("#metrics th", "els => els.map(e => e.textContent)")
     assert any("A (previous)" in h for h in heads), heads
     assert len(anims) == 1  # no 3-D motion fetched for a live run ...
