@@ -12,6 +12,7 @@ reference solution (its later definitions win). The gradings run in the real san
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 import pytest
@@ -100,6 +101,34 @@ def test_the_book_variant_is_the_default_and_the_statement_follows_the_numbers()
         load_exercise("exercise_10_10", variant={"mass": 3.0})
     with pytest.raises(ValueError, match="breaks the constraint"):
         load_exercise("exercise_10_10", variant={"g0": 4.0})
+
+
+def test_an_exercise_the_book_states_in_letters_is_given_to_a_student_in_numbers(tmp_path: Path) -> None:
+    """10.17's letters answer every student's numbers, so a variant is the exercise for one system."""
+    book = load_exercise("exercise_10_17")
+    assert book.is_book_variant and book.files == book.folder
+    assert [f.signature for f in book.functions][:2] == ["alpha(x, xd, a, b, c)", "beta(x, xd, a, b, c)"]
+    v = {"a": 2.5, "b": -1.5, "c": 3.0, "k_cl": 25.0}
+    mine = load_exercise("exercise_10_17", variant=v)
+    assert mine.files == book.folder / "numbers" and mine.folder == book.folder and mine.id == book.id
+    assert [f.signature for f in mine.functions] == ["alpha(x, xd)", "beta(x, xd)", "gains()", "valid(x, xd)"]
+    assert mine.meta.params == {"a": 2.5, "b": -1.5, "c": 3.0} and mine.meta.param_args == []
+    assert "f = 2.5\\,x^2\\dot x\\,\\ddot x -1.5\\,\\dot x^2 + 3\\sin x" in mine.statement()
+    assert "k_{CL} = 25" in mine.statement() and "def alpha(x: float, xd: float)" in mine.starter()
+    assert mine.max_score == book.max_score and mine.variant_info()["book"] is False
+    # the letters answer does not answer the numbers version (its functions take other arguments)
+    letters = grade(mine, book.solution_path().read_text())
+    assert letters.score < letters.max_score / 2, letters.to_text()
+    # a numbers folder may not declare variants of its own; a missing one is named
+    folder = tmp_path / "exercise_10_17"
+    shutil.copytree(book.folder, folder)
+    (folder / "numbers" / "checks.toml").write_text("[variants]\n" + (folder / "numbers" / "checks.toml").read_text())
+    with pytest.raises(ValueError, match="belongs to the exercise's own checks.toml"):
+        load_exercise(folder, variant=v)
+    shutil.rmtree(folder / "numbers")
+    with pytest.raises(ValueError, match="numbers/checks.toml"):
+        load_exercise(folder, variant=v)
+    assert load_exercise(folder).is_book_variant  # the book's letters need no numbers folder
 
 
 # -- per exercise: the right answer for one's own numbers, and the same code on someone else's --------

@@ -121,6 +121,8 @@ class ExpressionCheck(_Check):
     probe_ranges: dict[str, Range] = Field(default_factory=dict,
                                            description="where the factors are probed: a range for every argument")
     probes: int = Field(16, ge=4, le=200)
+    constant_hint: str = Field("", description="added to the feedback when the answer is the right one times a "
+                                               "constant (e.g. the coefficients to check, with their numbers)")
 
     @model_validator(mode="after")
     def _probes_cover_args(self) -> "ExpressionCheck":
@@ -498,7 +500,8 @@ def _run_expression(check: ExpressionCheck, ctx: Context) -> CheckResult:
             hint = "the sign is wrong"
         else:
             hint = f"your answer is {r:.3g} times the true error everywhere"
-        notes.insert(0, f"{hint} (E = q_d - q: a positive E means the arm rests at a smaller angle than the goal)")
+        notes.insert(0, f"{hint} (E = q_d - q: a positive E means the arm rests at a smaller angle than the goal)"
+                        + (f"; {check.constant_hint}" if check.constant_hint else ""))
     ok = passed == len(rows)
     msg = (f"matches the simulated steady-state error in all {len(rows)} cases (rtol {check.rtol:g})." if ok
            else "\n".join(notes))

@@ -130,6 +130,9 @@ class UpdateRateCheck(_Check):
     type: Literal["update_rate"]
     form: Literal["joint", "cartesian"] = "joint"
     function: str = "update_rate"
+    args: list[Literal["speed", "tolerance"]] = Field(
+        default_factory=lambda: ["speed", "tolerance"], min_length=1,
+        description="what the student's function is called with, of each case (one student's tolerance: speed)")
     params: dict[str, float] = Field(default_factory=dict)
     offset: list[float] = Field(min_length=2, max_length=2, description="centre of the sinusoidal path [rad]")
     amplitude: list[float] = Field(min_length=2, max_length=2, description="amplitudes of the path [rad]")
@@ -584,7 +587,7 @@ def _run_update_rate(check: UpdateRateCheck, ctx: Any) -> CheckResult:
     unit = "rad" if check.form == "joint" else "m"
     passed, notes, details, plot = 0, [], [], None
     for case in check.cases:
-        rate = float(ctx.session.call(check.function, case.speed, case.tolerance, expect_shape=(),
+        rate = float(ctx.session.call(check.function, *[getattr(case, a) for a in check.args], expect_shape=(),
                                       timeout=ctx.left()))
         head = f"speed {case.speed:g} rad/s, tolerance {case.tolerance:g} {unit}: you chose {rate:.4g} Hz"
         if not (0 < rate <= check.servo_rate * (1 + 1e-12)):
@@ -637,15 +640,17 @@ def _rate_dependence(check: UpdateRateCheck, rates: list[float]) -> str:
         return bool(pairs) and all(math.isclose(rates[i], rates[j], rel_tol=1e-9) for i, j in pairs)
 
     if len(set(rates)) == 1:
-        why = "your rate is the same for every speed and tolerance"
+        why = "your rate is the same for every speed" + (" and tolerance" if len(set(tols)) > 1 else "")
     elif ignores(tols, speeds):
         why = "your rate does not change with the tolerance"
     elif ignores(speeds, tols):
         why = "your rate does not change with the speed"
     else:
         why = "your rate does not follow the speed and the tolerance closely enough"
-    return (f"{why}: the rate needed grows with the speed and falls as the tolerance widens, over a range "
-            f"wider than the factor {check.factor:g} this check allows, so no points here until every case is met")
+    grows = ("grows with the speed and falls as the tolerance widens" if len(set(tols)) > 1
+             else f"grows with the speed (at your tolerance of {tols[0]:g})")
+    return (f"{why}: the rate needed {grows}, over a range wider than the factor {check.factor:g} this check "
+            "allows, so no points here until every case is met")
 
 
 # -- plausibility_answer ----------------------------------------------------------------------------------

@@ -80,11 +80,14 @@ class Exercise:
     """
 
     def __init__(self, spec: _ChecksFile, folder: Path, variant_spec: VariantSpec | None = None,
-                 variant: dict[str, float] | None = None):
+                 variant: dict[str, float] | None = None, files: Path | None = None):
         self.meta = spec.exercise
         self.functions = spec.functions
         self.checks = spec.checks
         self.folder = folder
+        #: where checks.toml, statement.md and starter.py were read: ``folder``, or for a student's numbers
+        #: of an exercise the book states in letters its ``[variants] numbers`` subfolder
+        self.files = files or folder
         self.variant_spec = variant_spec or VariantSpec()
         self.variant: dict[str, float] = dict(variant or {})
 
@@ -113,11 +116,11 @@ class Exercise:
 
     def statement(self) -> str:
         """statement.md with the variant's numbers in its ``{{...}}`` placeholders."""
-        return substitute_text((self.folder / "statement.md").read_text(), self.variant)
+        return substitute_text((self.files / "statement.md").read_text(), self.variant)
 
     def starter(self) -> str:
         """starter.py with the variant's numbers in its ``{{...}}`` placeholders (its docstrings name them)."""
-        return substitute_text((self.folder / "starter.py").read_text(), self.variant)
+        return substitute_text((self.files / "starter.py").read_text(), self.variant)
 
     def solution_path(self) -> Path:
         return SOLUTIONS_DIR / f"{self.id}.py"
@@ -156,12 +159,19 @@ def load_exercise(exercise_id: str | Path, root: Path | None = None,
     path = folder / "checks.toml"
     if not path.is_file():
         raise ExerciseNotFound(f"unknown exercise {str(exercise_id)!r}; known: {', '.join(list_exercises(root))}")
+    files = folder
     try:
         data = tomllib.loads(path.read_text())
         variant_spec = _VARIANTS.validate_python(data.pop("variants", {}))
         values = variant_spec.resolve(variant)
+        if variant_spec.numbers and values != variant_spec.book():  # a student's numbers, not the book's letters
+            files = folder / variant_spec.numbers
+            path = files / "checks.toml"
+            data = tomllib.loads(path.read_text())
+            if "variants" in data:
+                raise ValueError("[variants] belongs to the exercise's own checks.toml, not to its numbers folder")
         spec = _ADAPTER.validate_python(substitute(data, values))
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, OSError) as exc:
         raise ValueError(f"{path}: {exc}") from None
     except ValidationError as exc:
         parts = [".".join(str(x) for x in e["loc"]) + ": " + e["msg"] for e in exc.errors()]
@@ -170,7 +180,7 @@ def load_exercise(exercise_id: str | Path, root: Path | None = None,
         raise ValueError(f"{path}: {exc}") from None
     if spec.exercise.id != folder.name:
         raise ValueError(f"{path}: exercise.id {spec.exercise.id!r} must equal the folder name {folder.name!r}")
-    return Exercise(spec, folder, variant_spec, values)
+    return Exercise(spec, folder, variant_spec, values, files)
 
 
 def list_exercises(root: Path | None = None) -> list[str]:

@@ -18,6 +18,13 @@ placeholder becomes the number; a placeholder inside a longer string (a formula,
 text. So the plant, the visible and hidden checks, their reference answers and the statement are all
 built from the same numbers, with no per-exercise code.
 
+An exercise the book states in letters (10.17: ``f = a x^2 xd xdd + b xd^2 + c sin x``) is answered
+by formulas in the letters, which a posted answer solves for everyone. Its ``[variants]`` then names a
+subfolder, ``numbers = "numbers"``, holding the same exercise for one system: checks.toml (without its
+own ``[variants]``), statement.md and starter.py with ``{{a}}`` where the book says a. A student's
+variant is graded on that folder (functions of the state alone, the student's numbers inside them);
+the book's numbers keep the letters version.
+
 A student's variant is :func:`pick_variant`: HMAC-SHA256 of the course secret over (assignment,
 exercise, student) seeds a numpy Generator that draws every parameter; draws that break a constraint,
 or that equal the book's numbers (a posted book answer must not solve a variant), are drawn again.
@@ -88,6 +95,11 @@ class VariantSpec(_Spec):
 
     params: dict[str, VariantParam] = Field(default_factory=dict)
     constraints: list[str] = Field(default_factory=list, description="formulas of the names that must be > 0")
+    numbers: Optional[str] = Field(
+        None, pattern=r"^[a-z][a-z0-9_]*$",
+        description="a subfolder holding the exercise for a student's numbers, for an exercise the book states "
+                    "in letters: its checks.toml, statement.md and starter.py replace the folder's for every "
+                    "variant but the book's (whose letters stay general)")
 
     @model_validator(mode="after")
     def _book_is_valid(self) -> "VariantSpec":
