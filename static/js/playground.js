@@ -358,6 +358,7 @@ async function loadAnimation(doc, response) {
   const body = { model: doc.model, t: response.t, q: response.q, q_d: response.q_d };
   state.anim = body;
   const viz = await postJSON("/api/viz/animation", body);
+  if (!state.view) return;  // the 3-D view could not be built (no WebGL): the plots still show the run
   state.view.load(viz.commands, viz.info);
   state.view.speed = Number($("speed").value);
   state.animStale = false;
@@ -550,6 +551,12 @@ async function mapDamping(explicit) {
 }
 
 // -- start-up -------------------------------------------------------------------------------
+function startViewer() {
+  try { state.view = new View3D($("viewer")); } catch (e) { $("viewer").textContent = `3-D view unavailable: ${e.message}`; }
+  document.body.dataset.viewerMs = String(Math.round(performance.now()));
+  refreshScene();
+}
+
 async function main() {
   whoami().then(showIdentity);  // the header's sign-in state; the playground itself needs no sign-in
   const [models, controllers, trajectories, presets] = await Promise.all(
@@ -559,7 +566,6 @@ async function main() {
   $("controller-name").replaceChildren(...controllers.map((c) => el("option", { value: c.name }, c.name)));
   $("trajectory-type").replaceChildren(...trajectories.map((t) => el("option", { value: t.name }, t.name)));
   $("preset").append(...Object.entries(presets).map(([k, p]) => el("option", { value: k }, p.title || k)));
-  try { state.view = new View3D($("viewer")); } catch (e) { $("viewer").textContent = `3-D view unavailable: ${e.message}`; }
 
   $("model-name").addEventListener("change", () => {
     buildModelForms();
@@ -641,6 +647,9 @@ async function main() {
   requestAnimationFrame(tick);
   document.body.dataset.readyMs = String(Math.round(performance.now()));  // from navigation start
   document.body.dataset.ready = "1";
+  // The 3-D viewer (meshcat's WebGL scene: a few hundred ms, software-rendered on a school laptop without a
+  // GPU) is built in the next task, so that the browser paints the filled form first.
+  setTimeout(startViewer, 0);
   loadPlotly().catch(() => { /* the run says so when it needs it */ });
   // a shared link opens on its run, not on empty plots (a preset link waits for Run: it is a starting point)
   if (shared) $("scenario").requestSubmit();
