@@ -194,6 +194,51 @@ def test_pd_gravity_lyapunov_plane_of_a_one_joint_arm(client):
     assert client.post("/api/simulations", json=two).json()["lyapunov"].get("plane") is None
 
 
+@pytest.mark.parametrize("law", ["exercise_10_11", "exercise_10_12", "exercise_10_15"])
+def test_the_lyapunov_exercises_laws_carry_their_v_and_its_level_sets(client, law):
+    """Exercises 10.11 and 10.12: v of eq. 10.47; 10.15 (no gravity model): v plus the potential energy, zero
+    where the arm rests short of the goal. Along each run v never increases, its rate (from the applied
+    torques, eq. 10.49) integrates to v's change, and for one joint the grid holds v at the run's states.
+
+    Tolerances: vdot is exact at each tick's start (the held torque begins to act then), but within a tick the
+    state moves on under the held torque, so a sum over the ticks is off by O(omega dt) of v's change: omega
+    ~ 8 rad/s, dt = 1 ms, about 0.4 % (measured 0.1-0.4 %), so 1 % of v(0). The one-link arm has no friction by
+    default, so v's only sink is the law's damping.
+    """
+    assert {c["name"]: c for c in client.get("/api/controllers").json()}[law]["lyapunov"] is True
+    doc = {"model": {"name": "one_link_arm"}, "controller": {"name": law, "params": {"kp": 60, "kv": 8}},
+           "trajectory": {"type": "setpoint", "q": [0.8]}, "initial_state": {"q": [0.0]},
+           "duration": 3.0, "servo_rate": 1000, "points": 3001}  # every tick
+    if law == "exercise_10_12":
+        # With a wrong mass the estimate's gravity is wrong too (one parameter here), which 10.12 excludes:
+        # v may then rise, and its rate, taken from the torques actually applied, must still say so.
+        wrong = client.post("/api/simulations", json={**doc, "model_estimate": {"params": {"m": 1.6}}}).json()
+        tw, vw, vdw = (np.array(x) for x in (wrong["t"], wrong["lyapunov"]["v"], wrong["lyapunov"]["vdot"]))
+        assert vdw.max() > 0.01 * vw[0]  # the extra gravity torque pumps energy in at times
+        sum_w = np.concatenate([[0.0], np.cumsum(0.5 * (vdw[1:] + vdw[:-1]) * np.diff(tw))])
+        assert np.max(np.abs(vw - vw[0] - sum_w)) < 1e-2 * vw[0]
+    body = client.post("/api/simulations", json=doc).json()
+    assert body["status"] == "ok", body["message"]
+    t, v, vdot = (np.array(x) for x in (body["t"], body["lyapunov"]["v"], body["lyapunov"]["vdot"]))
+    assert len(t) == 3001 and np.all(vdot <= 1e-9 * v[0]) and np.all(np.diff(v) <= 1e-6 * v[0])
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (vdot[1:] + vdot[:-1]) * np.diff(t))])
+    assert np.max(np.abs(v - v[0] - integral)) < 1e-2 * v[0]
+    assert v[-1] < 0.01 * v[0] and np.min(v) > -1e-9 * v[0]   # least, about 0, at rest
+    e_end = np.array(body["error"])[-1, 0]
+    if law == "exercise_10_15":  # at rest kp e = m l g cos(theta), m = l = 1, g = 9.8 (the 10.15 answer)
+        assert e_end == pytest.approx(9.8 * np.cos(0.8 - e_end) / 60, rel=1e-4)
+    else:
+        assert abs(e_end) < 1e-4
+    plane = body["lyapunov"]["plane"]
+    e, ed, grid = np.array(plane["e"]), np.array(plane["e_dot"]), np.array(plane["v"])
+    assert grid.shape == (41, 41) and grid.min() > -1e-9 * v[0] and ed[20] == 0.0
+    assert abs(e[grid[20].argmin()] - e_end) <= e[1] - e[0]  # v is least where the run ends
+    from scipy.interpolate import RegularGridInterpolator
+    q, qd = np.array(body["q"])[:, 0], np.array(body["qd"])[:, 0]
+    along = RegularGridInterpolator((ed, e), grid)(np.column_stack([-qd, 0.8 - q]))
+    assert along[0] == pytest.approx(v[0], rel=1e-9)
+
+
 def test_non_arm_frames_are_coordinates(client):
     doc = {"model": {"name": "mass_spring_block"}, "controller": {"name": "partitioned", "params": {"k_cl": 16}},
            "trajectory": {"type": "step", "q_initial": [0], "q_final": [0.1]}, "duration": 1.0, "servo_rate": 200}

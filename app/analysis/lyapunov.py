@@ -19,7 +19,8 @@ from scipy.optimize import least_squares, minimize
 from app.control.base import Controller
 from app.arms.base import Arm, DynamicsError, InputError, Model, as_vector
 
-__all__ = ["pd_gravity_lyapunov", "pd_gravity_vdot",
+__all__ = ["REGULATOR_LYAPUNOV", "regulator_energy", "regulator_energy_rate", "rest_energy",
+           "pd_gravity_lyapunov", "pd_gravity_vdot",
            "Candidate", "VectorField", "gradient", "closed_loop_field",
            "block_energy", "quadratic_candidate", "nonlinear_spring_candidate", "pd_gravity_candidate",
            "pd_energy_candidate", "transpose_jacobian_candidate",
@@ -49,6 +50,65 @@ def pd_gravity_vdot(qd: np.ndarray, kd: np.ndarray) -> np.ndarray:
     """vdot = -qd^T Kd qd (eq. 10.48), using the identity of eq. 10.49."""
     qd = np.atleast_2d(qd)
     return -np.sum(kd * qd * qd, axis=1)
+
+
+#: Registered regulators with a known Lyapunov function: name -> whether v adds the potential energy.
+#: v of eq. 10.47 (the energy of the arm and of the spring Kp) for Example 10.6's law and the laws of
+#: Exercises 10.11 and 10.12; with the potential energy for Exercise 10.15's law without a gravity model.
+#: (The laws of Exercises 10.13 and 10.14 have none here: finding theirs is what those exercises ask.)
+REGULATOR_LYAPUNOV: dict[str, bool] = {"pd_gravity": False, "exercise_10_11": False, "exercise_10_12": False,
+                                       "exercise_10_15": True}
+
+
+def regulator_energy(model: Model, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, kp: np.ndarray, *,
+                     potential: bool = False) -> np.ndarray:
+    """v = 1/2 qd^T M(q) qd + 1/2 E^T Kp E (eq. 10.47), plus the potential energy with ``potential``, at each row.
+
+    The energy of the arm and of a spring Kp pulling it to the set point: the Lyapunov function of Example
+    10.6 and of the regulators of Exercises 10.11 and 10.12. A law without a gravity model (Exercise 10.15)
+    lets gravity do work, so its function adds the potential energy P (G = dP/dq), less its value at the rest
+    point (:func:`rest_energy`), which is then the minimum, v = 0, not E = 0.
+    """
+    v = pd_gravity_lyapunov(model, q, qd, q_d, kp)
+    if potential:
+        goal = np.atleast_2d(q_d)[-1]
+        v = v + np.array([model.potential_energy(qk) for qk in np.atleast_2d(q)]) - rest_energy(model, goal, kp)
+    return v
+
+
+def rest_energy(model: Model, q_d: np.ndarray, kp: np.ndarray) -> float:
+    """P(q*) + 1/2 (q_d - q*)^T Kp (q_d - q*) at the rest point q* of a law without a gravity model.
+
+    q* minimises the potential of gravity and the spring Kp (where Kp (q_d - q*) = G(q*), Exercise 10.15),
+    found from q_d; subtracting this value makes v of :func:`regulator_energy` zero at rest, positive
+    elsewhere, as a Lyapunov function of that equilibrium is.
+    """
+    q_d = np.asarray(q_d, dtype=float)
+
+    def u(q: np.ndarray) -> float:
+        return model.potential_energy(q) + 0.5 * float(np.sum(kp * (q_d - q) ** 2))
+
+    best = minimize(u, q_d, jac=lambda q: model.gravity(q) - kp * (q_d - q), method="BFGS", options={"gtol": 1e-10})
+    return float(min(best.fun, u(q_d)))
+
+
+def regulator_energy_rate(model: Model, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, tau: np.ndarray,
+                          kp: np.ndarray, *, potential: bool = False) -> np.ndarray:
+    """d/dt of :func:`regulator_energy` along a run, from the torques the law applied.
+
+    With eq. 10.49, qd^T (M qdd + 1/2 Mdot qd) = qd^T (tau - G - F) for any law, so
+    vdot = qd^T (tau - G(q) - F(q, qd) - Kp E) (set point held), and without the - G with ``potential``
+    (P's rate is qd^T G). For the law of Example 10.6 this is eq. 10.48 minus the friction's work.
+    """
+    q, qd, tau = np.atleast_2d(q), np.atleast_2d(qd), np.atleast_2d(tau)
+    e = np.broadcast_to(q_d, q.shape) - q
+    out = np.empty(len(q))
+    for k, (qk, qdk, tk, ek) in enumerate(zip(q, qd, tau, e)):
+        rest = tk - model.friction(qk, qdk) - kp * ek
+        if not potential:
+            rest = rest - model.gravity(qk)
+        out[k] = float(qdk @ rest)
+    return out
 
 
 # -- general tools ---------------------------------------------------------------------

@@ -7,6 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from app.analysis.lyapunov import REGULATOR_LYAPUNOV
 from app.control import CONTROLLERS
 from app.control.gains import ServoGains
 from app.dynamics import MODELS, Arm
@@ -49,7 +50,7 @@ def controllers() -> list[dict[str, Any]]:
     """Every registered control law with its parameter schema and defaults."""
     return [{"name": name, "description": _one_line(cls.description or cls.__doc__ or ""),
              "params_schema": cls.Params.model_json_schema(), "defaults": _defaults(cls.Params),
-             "ideal_error": issubclass(cls.Params, ServoGains), "lyapunov": name == "pd_gravity"}
+             "ideal_error": issubclass(cls.Params, ServoGains), "lyapunov": name in REGULATOR_LYAPUNOV}
             for name, cls in CONTROLLERS]
 
 

@@ -146,7 +146,8 @@ class IdealError(BaseModel):
 
 
 class LyapunovPlane(BaseModel):
-    """v(e, e_dot) of eq. 10.47 on a grid of the (e, e_dot) plane, for drawing its level sets (one joint)."""
+    """v(e, e_dot) on a grid of the (e, e_dot) plane, for drawing its level sets (one joint): eq. 10.47, plus the
+    potential energy for Exercise 10.15's law without a gravity model."""
 
     e: list[float] = Field(description="grid of the position error [rad or m]")
     e_dot: list[float] = Field(description="grid of the velocity error [rad/s or m/s]")
@@ -154,7 +155,9 @@ class LyapunovPlane(BaseModel):
 
 
 class Lyapunov(BaseModel):
-    """v = 1/2 qd^T M qd + 1/2 E^T Kp E (eq. 10.47) and vdot = -qd^T Kd qd (eq. 10.48) at the series' times."""
+    """v = 1/2 qd^T M qd + 1/2 E^T Kp E (eq. 10.47) and its rate at the series' times, for the regulators with
+    a known Lyapunov function: Example 10.6's (vdot = -qd^T Kd qd, eq. 10.48) and the laws of Exercises 10.11
+    and 10.12 (vdot from the applied torques), and 10.15's (v plus the potential energy, zero at the rest point)."""
 
     v: list[Optional[float]]
     vdot: list[Optional[float]]

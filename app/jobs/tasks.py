@@ -19,7 +19,8 @@ import numpy as np
 import orjson
 
 from app.analysis.error_dynamics import damping_regime, ideal_error_response
-from app.analysis.lyapunov import pd_gravity_lyapunov, pd_gravity_vdot
+from app.analysis.lyapunov import (REGULATOR_LYAPUNOV, pd_gravity_vdot, regulator_energy, regulator_energy_rate,
+                                    rest_energy)
 from app.control.base import gain_vector
 from app.control.gains import ServoGains
 from app.arms.base import Arm, Model
@@ -147,30 +148,44 @@ def ideal_error_overlay(scenario: Scenario, result: SimResult, idx: np.ndarray) 
 
 
 def lyapunov_overlay(scenario: Scenario, plant: Model, result: SimResult, idx: np.ndarray) -> dict[str, Any] | None:
-    """v(t) of eq. 10.47 and vdot of eq. 10.48 along the run, for the PD + gravity regulator (arrays)."""
-    if scenario.controller.name != "pd_gravity" or len(result.t) == 0:
+    """v(t) and vdot(t) along the run for the regulators of :data:`REGULATOR_LYAPUNOV` (arrays), and for a
+    one-joint plant v over the state plane.
+
+    Example 10.6's law (``pd_gravity``) keeps the book's vdot = -qd^T Kd qd (eq. 10.48); the exercise laws
+    get vdot from the torques they applied (:func:`app.analysis.lyapunov.regulator_energy_rate`).
+    """
+    name = scenario.controller.name
+    if name not in REGULATOR_LYAPUNOV or len(result.t) == 0:
         return None
     from app.control import CONTROLLERS
 
-    p = CONTROLLERS.get("pd_gravity").Params(**scenario.controller.params)
+    potential = REGULATOR_LYAPUNOV[name]
+    p = CONTROLLERS.get(name).Params(**scenario.controller.params)
     n = plant.n
-    kp, kd = gain_vector(p.kp, n, "kp"), gain_vector(p.kd, n, "kd", allow_zero=True)
+    kp = gain_vector(p.kp, n, "kp")
+    q, qd, q_d = result.q[idx], result.qd[idx], result.q_d[idx]
     try:
-        v = pd_gravity_lyapunov(plant, result.q[idx], result.qd[idx], result.q_d[idx], kp)
-        plane = _lyapunov_plane(plant, result, idx, kp) if n == 1 else None
+        v = regulator_energy(plant, q, qd, q_d, kp, potential=potential)
+        if name == "pd_gravity":
+            vdot = pd_gravity_vdot(qd, gain_vector(p.kd, n, "kd", allow_zero=True))
+        else:
+            vdot = regulator_energy_rate(plant, q, qd, q_d, result.tau[idx], kp, potential=potential)
+        plane = _lyapunov_plane(plant, result, idx, kp, potential) if n == 1 else None
     except (ValueError, np.linalg.LinAlgError):
         return None  # the plant left its domain at the end of the run
     # plane: None for several joints, as the answer's schema (app.api.schemas.Lyapunov) has it
-    return {"v": v, "vdot": pd_gravity_vdot(result.qd[idx], kd), "plane": plane}
+    return {"v": v, "vdot": vdot, "plane": plane}
 
 
 #: Grid points per axis of the (e, e_dot) plane on which v is tabulated for a one-joint plant.
 PLANE_POINTS = 41
 
 
-def _lyapunov_plane(plant: Model, result: SimResult, idx: np.ndarray, kp: np.ndarray) -> dict[str, Any]:
-    """v(e, e_dot) of eq. 10.47 on a grid over the run's part of the state plane (one joint, set point held):
-    v = 1/2 M(q_d - e) e_dot^2 + 1/2 kp e^2, so that the page can draw its level sets under the run."""
+def _lyapunov_plane(plant: Model, result: SimResult, idx: np.ndarray, kp: np.ndarray,
+                    potential: bool = False) -> dict[str, Any]:
+    """v(e, e_dot) on a grid over the run's part of the state plane (one joint, set point held):
+    v = 1/2 M(q_d - e) e_dot^2 + 1/2 kp e^2 (+ P(q_d - e) less its rest value), so that the page can draw its level
+    sets under the run."""
     q_d = float(result.q_d[-1, 0])
     e = result.q_d[idx, 0] - result.q[idx, 0]
     ed = -result.qd[idx, 0]  # e_dot = qd_d - qd with the set point still
@@ -179,6 +194,9 @@ def _lyapunov_plane(plant: Model, result: SimResult, idx: np.ndarray, kp: np.nda
     edg = np.linspace(-span(ed), span(ed), PLANE_POINTS)
     m = np.array([plant.mass_matrix(np.array([q_d - x]))[0, 0] for x in eg])
     v = 0.5 * m[None, :] * edg[:, None] ** 2 + 0.5 * float(kp[0]) * eg[None, :] ** 2  # rows: e_dot, columns: e
+    if potential:  # zero at the rest point, as along the run
+        ref = rest_energy(plant, np.array([q_d]), kp)
+        v = v + np.array([plant.potential_energy(np.array([q_d - x])) - ref for x in eg])[None, :]
     return {"e": eg, "e_dot": edg, "v": v}
 
 

@@ -90,6 +90,10 @@ export function drawRuns(B, refs = []) {
   const box = document.getElementById("lyap-box");
   if (B.response.lyapunov) {
     box.hidden = false;
+    const law = B.scenario && B.scenario.controller ? B.scenario.controller.name : "";
+    document.getElementById("h-lyap").textContent = law === "exercise_10_15"
+      ? "Lyapunov function v(t) (eq. 10.47 plus the potential energy, log scale)"
+      : "Lyapunov function v(t) (eq. 10.47, log scale)";
     const pos = (v) => v.map((x) => (x !== null && x > 0 ? x : null));
     const lv = [{ x: t, y: pos(B.response.lyapunov.v), type: "scatter", mode: "lines", name: `${tagB}v(t)`, line: { color: COLORS[0], width: 2 } }];
     lv.push(...withRefs((r, p, st) => (r.lyapunov ? [{ x: r.t, y: pos(r.lyapunov.v), type: "scatter", mode: "lines", name: `${p}v(t)`,
@@ -130,8 +134,9 @@ export function derivative(t, rows) {
 
 /**
  * The phase portrait: e against e_dot per joint (the state plane of a one-joint plant), the ideal response of
- * eq. 10.17 dashed, and for the PD + gravity regulator of one joint the level sets of v (eq. 10.47) beneath:
- * each trajectory crosses them inwards, which is Section 10.6's argument (v never increases, eq. 10.48).
+ * eq. 10.17 dashed, and for the regulators with a known Lyapunov function (PD + gravity, the laws of Exercises
+ * 10.11, 10.12 and 10.15) on one joint the level sets of v beneath: each trajectory crosses them inwards, which
+ * is Section 10.6's argument (v never increases, eq. 10.48).
  */
 export function drawPhase(B, refs, names, unit) {
   refs = (refs || []).filter(Boolean);
@@ -154,7 +159,11 @@ export function drawPhase(B, refs, names, unit) {
   const lay = layout(`e_dot [${unit}/s]`, { xaxis: { title: { text: `e [${unit}]`, standoff: 4 }, zeroline: true } });
   P.react(gd, traces, lay, CONFIG);
   const note = document.getElementById("phase-note");
-  if (note) note.textContent = plane ? "Grey: level sets of v = 1/2 M e_dot^2 + 1/2 kp e^2 (eq. 10.47); the run crosses them inwards."
+  const law = B.scenario && B.scenario.controller ? B.scenario.controller.name : "";
+  const vText = law === "exercise_10_15"
+    ? "v = 1/2 M e_dot^2 + 1/2 kp e^2 + P(q) - P(q*) (the potential energy added: the law has no gravity model, so v is least, 0, where the arm rests, short of e = 0)"
+    : "v = 1/2 M e_dot^2 + 1/2 kp e^2 (eq. 10.47)";
+  if (note) note.textContent = plane ? `Grey: level sets of ${vText}; the run crosses them inwards.`
     : (r.lyapunov ? "Level sets of v are drawn for one-joint plants." : "");
 }
 

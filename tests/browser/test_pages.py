@@ -318,6 +318,26 @@ def test_pd_gravity_phase_portrait_shows_the_level_sets_of_v(page, server, artif
     page.screenshot(path=str(artifacts / "playground-phase-pd-gravity-1280.png"), full_page=True)
 
 
+def test_exercise_10_15_phase_portrait_has_v_with_the_potential_energy(page, server, artifacts):
+    """Exercise 10.15's law (no gravity model) on one joint: v adds the potential energy, so its level sets
+    close in on the rest point short of e = 0, where the run ends; the note says why."""
+    doc = {"model": {"name": "one_link_arm"}, "controller": {"name": "exercise_10_15", "params": {"kp": 60, "kv": 8}},
+           "trajectory": {"type": "setpoint", "q": [0.8]}, "initial_state": {"q": [0.0]}, "duration": 3.0}
+    _open_playground(page, f"{server}/playground#s={_share_hash(doc)}")
+    wait_js(page, "Number(document.body.dataset.runs || 0) >= 1", timeout=RUN_TIMEOUT_MS)
+    kinds = page.evaluate("document.getElementById('plot-phase').data.map(d => d.type)")
+    assert kinds[0] == "contour" and kinds.count("scatter") >= 1, kinds
+    e = page.evaluate("document.getElementById('plot-phase').data[0].x")
+    z = page.evaluate("document.getElementById('plot-phase').data[0].z")
+    row = z[len(z) // 2]  # e_dot = 0
+    e_least = e[row.index(min(row))]
+    err = page.evaluate("window.lab.runs.B.response.error")
+    assert abs(e_least - err[-1][0]) <= e[1] - e[0] and err[-1][0] > 0.05  # least where the arm rests, short
+    assert "potential energy" in page.inner_text("#phase-note")
+    painted(page)
+    page.screenshot(path=str(artifacts / "playground-phase-exercise-10-15-1280.png"), full_page=True)
+
+
 def test_notebook_keeps_runs_to_compare_and_never_across_joint_counts(page, server, artifacts):
     """Issue 19: comparing is off by default; runs kept in the notebook are drawn beside later ones (each its own
     dash) with a column in the table, can be hidden or removed, and a run of a plant with another joint count
