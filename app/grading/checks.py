@@ -335,6 +335,12 @@ def _simulate_case(check: CriticallyDampedCheck | TrackingCheck, case: RunCase, 
     return res, params, traj
 
 
+def _percent(fraction: float) -> str:
+    """0.0312 -> '3.1 %', 3.1 -> '310 %' (no exponent notation in feedback)."""
+    p = 100.0 * fraction
+    return f"{p:.2g} %" if p < 100 else f"{p:.0f} %"
+
+
 def _run_critically_damped(check: CriticallyDampedCheck, ctx: Context) -> CheckResult:
     n = ctx.exercise.n
     gains = _student_gains(ctx, check.gains_args, n) if check.mode == "partitioned" else None
@@ -359,8 +365,14 @@ def _run_critically_damped(check: CriticallyDampedCheck, ctx: Context) -> CheckR
         k_t, j = np.unravel_index(int(np.argmax(dev)), dev.shape)
         if worst <= tol:
             passed += 1
+            # from a start with an error rate, the critically damped response itself may cross zero once:
+            # then the overshoot is said next to the ideal one's, or "310 %" on a passing run reads as a fault
+            ideal = float(_overshoot(expect, e[0]).max())
+            shown = (f"overshoot {_percent(over.max())} of the initial error, as the critically damped response "
+                     f"from this start ({_percent(ideal)})" if ideal > 0.01
+                     else f"overshoot {_percent(over.max())} of the initial error")
             notes.append(f"{label}: E(t) follows the critically damped response within {worst:.2g} "
-                         f"(tolerance {tol:.2g}); overshoot {100 * over.max():.2g} % of the initial error")
+                         f"(tolerance {tol:.2g}); {shown}")
         else:
             jn = f" of joint {j + 1}" if n > 1 else ""
             notes.append(f"{label}: the error{jn} leaves the critically damped response (w = sqrt(k_CL) = {w:.4g} "
