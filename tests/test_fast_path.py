@@ -22,6 +22,7 @@ from app.control import get_controller
 from app.control.computed_torque import ComputedTorque
 from app.dynamics import get_model
 from app.dynamics.block import EXAMPLE_10_2
+from app.dynamics.serial_chain import SerialChain
 from app.sim.disturbances import ConstantDisturbance, PulseDisturbance, SinusoidDisturbance, StepDisturbance
 from app.sim.fast import FastPathUnsupported, simulate_fast, supports
 from app.sim.scenario import Scenario, run_scenario
@@ -197,8 +198,6 @@ def test_feedforward_table_leaving_the_domain_raises_like_plain():
 
 
 def test_unsupported_combinations_use_the_plain_loop():
-    chain = get_model("serial_chain")
-    assert not supports(chain, get_controller("computed_torque", chain, {}))
     arm = get_model("three_link_arm")
     ctl = get_controller("computed_torque", arm, {})
     assert supports(arm, ctl, {"substeps": 2})
@@ -209,9 +208,80 @@ def test_unsupported_combinations_use_the_plain_loop():
 
     assert not supports(arm, StudentLaw(arm, {}))
     with pytest.raises(FastPathUnsupported):
-        simulate_fast(chain, get_controller("computed_torque", chain, {}), sine(3) if chain.n == 3 else
-                      parse_trajectory({"type": "setpoint", "q": [0.0] * chain.n}), np.zeros(chain.n),
-                      np.zeros(chain.n), 0.1, 1000.0)
+        simulate_fast(arm, StudentLaw(arm, {}), sine(3), np.zeros(3), np.zeros(3), 0.1, 1000.0)
+
+
+# -- serial chains (code 11): any chain of modified DH links, the PUMA 560 ---------------------------------
+def _random_chain(rng: np.random.Generator, n: int) -> SerialChain:
+    """A 3-D chain with twisted axes, offsets, every fourth joint prismatic, full inertia tensors, a payload."""
+    links = []
+    for k in range(n):
+        rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        inertia = rot @ np.diag(rng.uniform(0.05, 0.1, 3)) @ rot.T  # principal moments within 2x: physical
+        links.append({"alpha": float(rng.uniform(-2, 2)), "a": float(rng.uniform(-0.5, 0.5)),
+                      "d": float(rng.uniform(-0.3, 0.3)), "theta": float(rng.uniform(-1, 1)),
+                      "joint": "prismatic" if k % 4 == 3 else "revolute", "mass": float(rng.uniform(0.5, 3)),
+                      "com": tuple(rng.uniform(-0.2, 0.2, 3).tolist()),
+                      "inertia": tuple(tuple(r) for r in inertia.tolist()), "viscous": float(rng.uniform(0, 1))})
+    return SerialChain({"links": links, "gravity": (0.0, -9.81, 0.0), "payload_mass": 0.7, "tool": (0.1, 0.0, 0.05)})
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 6, 12])
+def test_compiled_chain_terms_equal_the_newton_euler_of_the_plain_chain(n):
+    """M, V, G and the viscous friction of the compiled chain against SerialChain's NumPy Newton-Euler
+    (eqs. 6.45-6.53), at random states of random chains: the same operations in another order, so a few
+    ulps (measured <= 1e-15 relative); 1e-12 relative to the largest entry."""
+    from app.sim.fast.kernels import terms
+    from app.sim.fast.models import pack_model
+
+    rng = np.random.default_rng(n)
+    chain = _random_chain(rng, n)
+    p, _ = pack_model(chain)
+    M, V, G, S = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n)
+    for _ in range(10):
+        q, qd = rng.uniform(-2, 2, n), rng.uniform(-2, 2, n)
+        assert terms(11, p, q, qd, M, V, G, S) == 0
+        for got, want in ((M, chain.mass_matrix(q)), (V, chain.velocity_terms(q, qd)), (G, chain.gravity(q)),
+                          (S, chain.smooth_friction(q, qd))):
+            assert np.max(np.abs(got - want)) <= 1e-12 * max(1.0, np.max(np.abs(want)))
+
+
+def test_chains_run_every_compiled_law_like_the_plain_loop():
+    """The default serial chain (the two-link arm as a chain) with every built-in law, and the PUMA 560 with
+    the laws of its presets, on the compiled loop against the plain one."""
+    chain = get_model("serial_chain")
+    traj = sine(2)
+    q0, qd0 = traj.evaluate(0.0)[0] + 0.05, np.full(2, 0.1)
+    for name, params in CONTROLLERS:
+        both(chain, get_controller(name, chain.with_params(), params, dt=1e-3), traj, q0, qd0, 0.12, 1000.0)
+    puma = get_model("puma_560", {"payload_mass": 2.0})
+    path = parse_trajectory({"type": "sinusoid", "offset": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
+                             "amplitude": [0.6, 0.3, 0.3, 0.6, 0.3, 0.6], "frequency": 0.3})
+    q0 = path.evaluate(0.0)[0] + 0.02
+    for name, params, estimate in (("computed_torque", {}, {"payload_mass": 0.0}), ("pid", {"kp": 400, "kv": 40}, {}),
+                                   ("pd_gravity", {}, {})):
+        ctl = get_controller(name, puma.with_params(**estimate), params, dt=1e-3)
+        both(puma, ctl, path, q0, np.zeros(6), 0.05, 1000.0, relative=True)
+
+
+def test_puma_560_conserves_energy_and_tracks_with_a_perfect_model():
+    """Unforced and frictionless, the PUMA 560's energy is constant (RK4 at 1 ms: drift ~(w dt)^4 of the
+    kinetic energy exchanged; bound 1e-7 as for the other arms, tests/test_dynamics_models.py); under computed
+    torque with the exact model the error of eq. 10.17 dies out (5 s at 1 kHz, final error < 1e-3 rad: the
+    issue's criterion; measured ~2e-4 rad)."""
+    puma = get_model("puma_560")
+    q0, qd0 = np.array([0.3, -0.8, 0.5, 0.4, 0.9, -0.2]), np.array([1.0, -0.5, 0.8, 2.0, -1.5, 3.0])
+    free = simulate_fast(puma, get_controller("open_loop", puma, {"torque": 0.0}),
+                         parse_trajectory({"type": "setpoint", "q": [0.0] * 6}), q0, qd0, 5.0, 1000.0)
+    assert free.status == "ok"
+    energy = np.array([puma.total_energy(q, qd) for q, qd in zip(free.q[::10], free.qd[::10])])
+    kinetic = max(puma.kinetic_energy(q, qd) for q, qd in zip(free.q[::10], free.qd[::10]))
+    assert np.max(np.abs(energy - energy[0])) / kinetic < 1e-7
+    path = parse_trajectory({"type": "sinusoid", "offset": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
+                             "amplitude": [0.6, 0.3, 0.3, 0.6, 0.3, 0.6], "frequency": 0.3})
+    run = simulate_fast(puma, get_controller("computed_torque", puma.with_params(), {"kp": 100, "kv": 20}, dt=1e-3),
+                        path, path.evaluate(0.0)[0], np.zeros(6), 5.0, 1000.0)
+    assert run.ok and np.abs(run.error[-1]).max() < 1e-3
 
 
 def test_run_scenario_engines_agree():
@@ -242,7 +312,12 @@ def test_readiness_check_matches_the_compiled_signature():
     simulate_fast(arm, ctl, sine(3), [0.3, -0.5, 0.4], [0, 0, 0], 0.01, 1000.0)
     assert _signature() in RUNNERS[2].overloads
     assert is_ready(arm) and is_ready(arm, load=True)
-    assert not is_ready(get_model("serial_chain"), load=True)
+    from app.arms.two_link import TwoLinkArm
+
+    class Custom(TwoLinkArm):  # a subclass may override a term: no kernel, never "ready"
+        name = "custom_two_link"
+
+    assert not is_ready(Custom(), load=True)
 
 
 # -- the server: engine "auto" never waits for a compilation ------------------------------------
@@ -406,11 +481,11 @@ def test_run_scenario_auto_uses_the_hybrid_for_other_controllers():
     assert resolve_engine(sc, ctl) == "hybrid"
     assert resolve_engine(sc, ctl, engine="plain") == "plain"
     assert_same(run_scenario(sc, controller=ctl), run_scenario(sc, controller=ctl, engine="plain"))
+    # a serial chain is compiled too (code 11): once its loop is ready, "auto" takes it
     chain = Scenario.model_validate({**doc, "model": {"name": "serial_chain"},
-                                     "trajectory": {"type": "setpoint", "q": [0.0, 0.0]},
-                                     "initial_state": {}}) if get_model("serial_chain").n == 2 else None
-    if chain is not None:
-        assert resolve_engine(chain) == "plain"
+                                     "trajectory": {"type": "setpoint", "q": [0.0, 0.0]}, "initial_state": {}})
+    run_scenario(chain, engine="fast")
+    assert resolve_engine(chain) == "fast"
 
 
 @pytest.mark.parametrize("law", ["slotine_li", "transpose_jacobian", "adaptive_computed_torque"])

@@ -25,12 +25,13 @@ def models() -> list[dict[str, Any]]:
     """Every registered plant model with its parameter schema and defaults."""
     out = []
     for name, cls in MODELS:
-        try:
-            n: int | None = cls().n
+        try:  # the default instance: a chain sets n, its coordinate names and angular per instance
+            default: Any = cls()
+            n: int | None = default.n
         except Exception:  # a plugin model without usable defaults: n depends on its parameters
-            n = None
+            default, n = cls, None
         out.append({"name": name, "description": _one_line(cls.description or cls.__doc__ or ""),
-                    "n": n, "coordinate_names": list(cls.coordinate_names), "angular": bool(cls.angular),
+                    "n": n, "coordinate_names": list(default.coordinate_names), "angular": bool(default.angular),
                     "arm": issubclass(cls, Arm), "params_schema": cls.Params.model_json_schema(),
                     "defaults": _defaults(cls.Params)})
     return out

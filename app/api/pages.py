@@ -179,7 +179,23 @@ def _presets() -> dict[str, dict[str, Any]]:
             "model": {"name": "two_link_arm"}, "controller": {"name": "pd_gravity", "params": {"kp": 50, "kd": 10}},
             "trajectory": {"type": "setpoint", "q": [0.8, -0.6]}, "initial_state": {"q": [0.0, 0.0], "qd": [0.0, 0.0]},
             "duration": 4.0, "servo_rate": 1000}},
+        # The PUMA 560 (six joints): computed torque whose model misses a 2 kg payload, against independent
+        # PD servos per joint (no model at all: gravity pulls every joint off its path)
+        "puma_560": {"title": "PUMA 560: computed torque, model without the 2 kg payload", "scenario": {
+            "model": {"name": "puma_560", "params": {"payload_mass": 2.0}},
+            "model_estimate": {"params": {"payload_mass": 0.0}},
+            "controller": {"name": "computed_torque", "params": {"kp": 100, "kv": 20}},
+            "trajectory": _PUMA_PATH, "duration": 5.0, "servo_rate": 1000}},
+        "puma_560_pd": {"title": "PUMA 560: independent-joint PD, no model", "scenario": {
+            "model": {"name": "puma_560", "params": {"payload_mass": 2.0}},
+            "controller": {"name": "pid", "params": {"kp": 400, "kv": 40, "ki": 0}},
+            "trajectory": _PUMA_PATH, "duration": 5.0, "servo_rate": 1000}},
     }
+
+
+#: A path that moves every joint of the PUMA 560 (offsets away from the wrist singularity theta5 = 0).
+_PUMA_PATH = {"type": "sinusoid", "offset": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
+              "amplitude": [0.6, 0.3, 0.3, 0.6, 0.3, 0.6], "frequency": 0.3}
 
 
 @router.get("/api/presets", tags=["pages"], summary="Ready-made scenarios for the playground")

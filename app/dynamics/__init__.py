@@ -9,6 +9,7 @@ from app.arms import (Arm, DomainError, DynamicsError, InputError, Model, ModelP
 from app.dynamics.block import MassSpringBlock
 from app.dynamics.exercise_systems import (Exercise10_1, Exercise10_2, Exercise10_5, Exercise10_10,
                                            Exercise10_17, Exercise10_18)
+from app.dynamics.puma560 import Puma560
 from app.dynamics.serial_chain import SerialChain
 from app.dynamics.two_mass import TwoMassSystem
 from app.registry import Registry
@@ -26,6 +27,7 @@ MODELS.register(Exercise10_10)
 MODELS.register(Exercise10_17)
 MODELS.register(Exercise10_18)
 MODELS.register(SerialChain)
+MODELS.register(Puma560)
 
 
 def get_model(name: str, params: dict | None = None) -> Model:
@@ -36,4 +38,4 @@ def get_model(name: str, params: dict | None = None) -> Model:
 __all__ = ["Arm", "DomainError", "DynamicsError", "InputError", "Model", "ModelParams",
            "SingularMassMatrix", "as_vector", "OneLinkArm", "MassSpringBlock", "TwoLinkArm", "ThreeLinkArm",
            "TwoMassSystem", "Exercise10_1", "Exercise10_2", "Exercise10_5", "Exercise10_10", "Exercise10_17",
-           "Exercise10_18", "SerialChain", "MODELS", "get_model"]
+           "Exercise10_18", "SerialChain", "Puma560", "MODELS", "get_model"]

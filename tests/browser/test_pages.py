@@ -338,6 +338,22 @@ def test_exercise_10_15_phase_portrait_has_v_with_the_potential_energy(page, ser
     page.screenshot(path=str(artifacts / "playground-phase-exercise-10-15-1280.png"), full_page=True)
 
 
+def test_the_puma_560_preset_runs_and_shows_six_joints(page, server, artifacts):
+    """Issue 21: the PUMA 560 (six joints, a 3-D arm) from its preset: computed torque with the payload missing
+    from the model; the run ends ok, every plot has six joints and the 3-D view shows the arm."""
+    _open_playground(page, f"{server}/playground#preset=puma_560")
+    assert page.input_value("#model-name") == "puma_560"
+    _run(page, 1)
+    body = page.evaluate("window.lab.runs.B.response.status")
+    assert body == "ok", page.inner_text("#status")
+    names = page.evaluate("document.getElementById('plot-error').data.map(d => d.name)")
+    assert [n for n in names if n.startswith("e theta")] == [f"e theta{i}" for i in range(1, 7)], names
+    assert page.evaluate("window.lab.view && window.lab.view.duration > 0")
+    assert not page.console_errors, page.console_errors
+    painted(page)
+    page.screenshot(path=str(artifacts / "playground-puma-560-1280.png"), full_page=False)
+
+
 def test_notebook_keeps_runs_to_compare_and_never_across_joint_counts(page, server, artifacts):
     """Issue 19: comparing is off by default; runs kept in the notebook are drawn beside later ones (each its own
     dash) with a column in the table, can be hidden or removed, and a run of a plant with another joint count

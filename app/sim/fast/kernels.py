@@ -183,12 +183,234 @@ def terms(code, p, q, qd, M, V, G, S):
         G[0] = p[2] * math.sin(q[0])
         S[0] = 0.0
         return 0
+    if code == 11:  # a serial chain of modified DH links (SerialChain, Puma560): Newton-Euler
+        _chain_terms(p, q, qd, M, V, G, S)
+        return 0
     # code 10: Exercise 10.18
     M[0, 0] = p[0]
     V[0] = p[1] * qd[0] ** 2
     G[0] = 0.0
     S[0] = p[2] * qd[0]
     return 0
+
+
+# -- the general serial chain (code 11) ------------------------------------------------
+# Packing (app.sim.fast.models.pack_model): p[0] = n, p[1:4] = gravity, then CHAIN_LINK values per link
+# (revolute, a, cos alpha, sin alpha, d, theta offset, mass, com[3], inertia[9] row-major, viscous), then
+# scratch the kernels write (the rotations, origins and the Newton-Euler iterates of one call), so that
+# nothing is allocated per evaluation.
+CHAIN_HEAD = 4
+CHAIN_LINK = 20
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _chain_geometry(p, q, n, sR, sP):
+    """^{i-1}_i R (row-major, 9 values) and ^{i-1}P_i of eq. 3.6 for i = 1..n, into p's scratch."""
+    for k in range(n):
+        b = CHAIN_HEAD + CHAIN_LINK * k
+        if p[b] > 0.5:
+            theta, d = q[k] + p[b + 5], p[b + 4]
+        else:
+            theta, d = p[b + 5], q[k] + p[b + 4]
+        ct, st, ca, sa = math.cos(theta), math.sin(theta), p[b + 2], p[b + 3]
+        r = sR + 9 * k
+        p[r] = ct; p[r + 1] = -st; p[r + 2] = 0.0
+        p[r + 3] = st * ca; p[r + 4] = ct * ca; p[r + 5] = -sa
+        p[r + 6] = st * sa; p[r + 7] = ct * sa; p[r + 8] = ca
+        o = sP + 3 * k
+        p[o] = p[b + 1]; p[o + 1] = -sa * d; p[o + 2] = ca * d
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _chain_inward(p, n, sR, sP, sF, sT):
+    """The inward iterations, i = n .. 1 (eqs. 6.51-6.53), from the links' F, N at p[sF + 6 (i - 1)]; beyond
+    link n, f = n = 0. The joint forces go to p[sT:sT + n]."""
+    fx = fy = fz = 0.0
+    mx = my = mz = 0.0
+    r = -1
+    ox = oy = oz = 0.0
+    for i in range(n, 0, -1):
+        if r < 0:   # R_next = identity
+            rfx, rfy, rfz = fx, fy, fz
+            rnx, rny, rnz = mx, my, mz
+        else:
+            rfx = p[r] * fx + p[r + 1] * fy + p[r + 2] * fz
+            rfy = p[r + 3] * fx + p[r + 4] * fy + p[r + 5] * fz
+            rfz = p[r + 6] * fx + p[r + 7] * fy + p[r + 8] * fz
+            rnx = p[r] * mx + p[r + 1] * my + p[r + 2] * mz
+            rny = p[r + 3] * mx + p[r + 4] * my + p[r + 5] * mz
+            rnz = p[r + 6] * mx + p[r + 7] * my + p[r + 8] * mz
+        f = sF + 6 * (i - 1)
+        b = CHAIN_HEAD + CHAIN_LINK * (i - 1)
+        Fx, Fy, Fz = p[f], p[f + 1], p[f + 2]
+        px, py, pz = p[b + 7], p[b + 8], p[b + 9]
+        nfx = rfx + Fx; nfy = rfy + Fy; nfz = rfz + Fz                     # eq. 6.51
+        nmx = p[f + 3] + rnx + (py * Fz - pz * Fy) + (oy * rfz - oz * rfy)  # eq. 6.52
+        nmy = p[f + 4] + rny + (pz * Fx - px * Fz) + (oz * rfx - ox * rfz)
+        nmz = p[f + 5] + rnz + (px * Fy - py * Fx) + (ox * rfy - oy * rfx)
+        p[sT + i - 1] = nmz if p[b] > 0.5 else nfz                           # eq. 6.53
+        fx, fy, fz, mx, my, mz = nfx, nfy, nfz, nmx, nmy, nmz
+        r = sR + 9 * (i - 1)
+        o = sP + 3 * (i - 1)
+        ox, oy, oz = p[o], p[o + 1], p[o + 2]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _chain_rnea(p, n, sR, sP, sW, qd, use_qd, g0, g1, g2, sT):
+    """Joint forces without friction at qdd = 0 by eqs. 6.45-6.53 on the geometry in p (SerialChain._rnea,
+    same order): V(q, qd) with use_qd and no gravity, G(q) without qd and the base accelerated by (g0, g1, g2).
+    The joint forces go to p[sT:sT + n].
+    """
+    # frame i's omega, omega_dot, v_dot at sW + 9 i (i = 0..n), F, N of link i at sW + 9 (n + 1) + 6 (i - 1)
+    w0 = sW
+    for j in range(9):
+        p[w0 + j] = 0.0
+    p[w0 + 6] = g0; p[w0 + 7] = g1; p[w0 + 8] = g2
+    for i in range(n):
+        r = sR + 9 * i
+        o = sP + 3 * i
+        a = sW + 9 * i
+        c = sW + 9 * (i + 1)
+        wx, wy, wz = p[a], p[a + 1], p[a + 2]
+        ax, ay, az = p[a + 3], p[a + 4], p[a + 5]
+        vx, vy, vz = p[a + 6], p[a + 7], p[a + 8]
+        px, py, pz = p[o], p[o + 1], p[o + 2]
+        # omega_dot x P + omega x (omega x P) + v_dot, in frame i
+        cx = wy * pz - wz * py; cy = wz * px - wx * pz; cz = wx * py - wy * px
+        ux = ay * pz - az * py + (wy * cz - wz * cy) + vx
+        uy = az * px - ax * pz + (wz * cx - wx * cz) + vy
+        uz = ax * py - ay * px + (wx * cy - wy * cx) + vz
+        # ^{i+1}_i R = R^T: row m of R^T is column m of R
+        nwx = p[r] * wx + p[r + 3] * wy + p[r + 6] * wz
+        nwy = p[r + 1] * wx + p[r + 4] * wy + p[r + 7] * wz
+        nwz = p[r + 2] * wx + p[r + 5] * wy + p[r + 8] * wz
+        nax = p[r] * ax + p[r + 3] * ay + p[r + 6] * az
+        nay = p[r + 1] * ax + p[r + 4] * ay + p[r + 7] * az
+        naz = p[r + 2] * ax + p[r + 5] * ay + p[r + 8] * az
+        nvx = p[r] * ux + p[r + 3] * uy + p[r + 6] * uz
+        nvy = p[r + 1] * ux + p[r + 4] * uy + p[r + 7] * uz
+        nvz = p[r + 2] * ux + p[r + 5] * uy + p[r + 8] * uz
+        dq = qd[i] if use_qd else 0.0
+        ddq = 0.0
+        b = CHAIN_HEAD + CHAIN_LINK * i
+        if p[b] > 0.5:   # revolute: eqs. 6.45, 6.46
+            p[c] = nwx; p[c + 1] = nwy; p[c + 2] = nwz + dq
+            p[c + 3] = nax + nwy * dq; p[c + 4] = nay - nwx * dq; p[c + 5] = naz + ddq
+            p[c + 6] = nvx; p[c + 7] = nvy; p[c + 8] = nvz
+        else:            # prismatic: Coriolis 2 omega x d_dot Z and d_dd Z
+            p[c] = nwx; p[c + 1] = nwy; p[c + 2] = nwz
+            p[c + 3] = nax; p[c + 4] = nay; p[c + 5] = naz
+            p[c + 6] = nvx + 2.0 * nwy * dq; p[c + 7] = nvy - 2.0 * nwx * dq; p[c + 8] = nvz + ddq
+    sF = sW + 9 * (n + 1)
+    for i in range(1, n + 1):
+        b = CHAIN_HEAD + CHAIN_LINK * (i - 1)
+        a = sW + 9 * i
+        wx, wy, wz = p[a], p[a + 1], p[a + 2]
+        ax, ay, az = p[a + 3], p[a + 4], p[a + 5]
+        m = p[b + 6]
+        px, py, pz = p[b + 7], p[b + 8], p[b + 9]
+        cx = wy * pz - wz * py; cy = wz * px - wx * pz; cz = wx * py - wy * px
+        vcx = ay * pz - az * py + (wy * cz - wz * cy) + p[a + 6]   # eq. 6.48
+        vcy = az * px - ax * pz + (wz * cx - wx * cz) + p[a + 7]
+        vcz = ax * py - ay * px + (wx * cy - wy * cx) + p[a + 8]
+        f = sF + 6 * (i - 1)
+        p[f] = m * vcx; p[f + 1] = m * vcy; p[f + 2] = m * vcz     # eq. 6.49
+        I = b + 10
+        iwx = p[I] * wx + p[I + 1] * wy + p[I + 2] * wz
+        iwy = p[I + 3] * wx + p[I + 4] * wy + p[I + 5] * wz
+        iwz = p[I + 6] * wx + p[I + 7] * wy + p[I + 8] * wz
+        p[f + 3] = p[I] * ax + p[I + 1] * ay + p[I + 2] * az + (wy * iwz - wz * iwy)   # eq. 6.50
+        p[f + 4] = p[I + 3] * ax + p[I + 4] * ay + p[I + 5] * az + (wz * iwx - wx * iwz)
+        p[f + 5] = p[I + 6] * ax + p[I + 7] * ay + p[I + 8] * az + (wx * iwy - wy * iwx)
+    _chain_inward(p, n, sR, sP, sF, sT)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _chain_mass_column(p, n, sR, sP, sW, sT, j, M):
+    """Column j of M: Newton-Euler with qd = 0, qdd = e_j and no gravity (SerialChain.mass_matrix's pass).
+
+    With every velocity zero the Coriolis and centripetal products vanish, and the links before joint j
+    do not move, so the outward pass starts at link j + 1: the same sums as the full pass without its
+    zero terms (adding zeros changes no bit), at about a third of the work.
+    """
+    # omega_dot, v_dot of frame i at sW + 6 i; frames 0..j are at rest
+    a = sW + 6 * j
+    for k in range(6):
+        p[a + k] = 0.0
+    for i in range(j, n):
+        r = sR + 9 * i
+        o = sP + 3 * i
+        a = sW + 6 * i
+        c = sW + 6 * (i + 1)
+        ax, ay, az = p[a], p[a + 1], p[a + 2]
+        px, py, pz = p[o], p[o + 1], p[o + 2]
+        ux = ay * pz - az * py + p[a + 3]
+        uy = az * px - ax * pz + p[a + 4]
+        uz = ax * py - ay * px + p[a + 5]
+        p[c] = p[r] * ax + p[r + 3] * ay + p[r + 6] * az
+        p[c + 1] = p[r + 1] * ax + p[r + 4] * ay + p[r + 7] * az
+        p[c + 2] = p[r + 2] * ax + p[r + 5] * ay + p[r + 8] * az
+        p[c + 3] = p[r] * ux + p[r + 3] * uy + p[r + 6] * uz
+        p[c + 4] = p[r + 1] * ux + p[r + 4] * uy + p[r + 7] * uz
+        p[c + 5] = p[r + 2] * ux + p[r + 5] * uy + p[r + 8] * uz
+        if i == j:
+            if p[CHAIN_HEAD + CHAIN_LINK * i] > 0.5:
+                p[c + 2] += 1.0
+            else:
+                p[c + 5] += 1.0
+    # F, N (eqs. 6.48-6.50 with omega = 0) of the moving links j+1..n; the links below carry none of their own
+    sF = sW + 9 * (n + 1)
+    for i in range(1, n + 1):
+        f = sF + 6 * (i - 1)
+        if i <= j:
+            for k in range(6):
+                p[f + k] = 0.0
+            continue
+        b = CHAIN_HEAD + CHAIN_LINK * (i - 1)
+        a = sW + 6 * i
+        ax, ay, az = p[a], p[a + 1], p[a + 2]
+        m = p[b + 6]
+        px, py, pz = p[b + 7], p[b + 8], p[b + 9]
+        p[f] = m * (ay * pz - az * py + p[a + 3])
+        p[f + 1] = m * (az * px - ax * pz + p[a + 4])
+        p[f + 2] = m * (ax * py - ay * px + p[a + 5])
+        I = b + 10
+        p[f + 3] = p[I] * ax + p[I + 1] * ay + p[I + 2] * az
+        p[f + 4] = p[I + 3] * ax + p[I + 4] * ay + p[I + 5] * az
+        p[f + 5] = p[I + 6] * ax + p[I + 7] * ay + p[I + 8] * az
+    _chain_inward(p, n, sR, sP, sF, sT)
+    for i in range(n):
+        M[i, j] = p[sT + i]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _chain_terms(p, q, qd, M, V, G, S):
+    """M (a Newton-Euler pass per column, qdd = e_j, symmetrised), V, G and the viscous S of a serial chain."""
+    n = int(p[0])
+    sR = CHAIN_HEAD + CHAIN_LINK * n
+    sP = sR + 9 * n
+    sW = sP + 3 * n
+    sT = sW + 9 * (n + 1) + 6 * n      # n torques
+    _chain_geometry(p, q, n, sR, sP)
+    for j in range(n):
+        _chain_mass_column(p, n, sR, sP, sW, sT, j, M)
+    for i in range(n):
+        for j in range(i + 1, n):
+            s = 0.5 * (M[i, j] + M[j, i])
+            M[i, j] = s
+            M[j, i] = s
+    _chain_rnea(p, n, sR, sP, sW, qd, True, 0.0, 0.0, 0.0, sT)
+    for i in range(n):
+        V[i] = p[sT + i]
+    _chain_rnea(p, n, sR, sP, sW, qd, False, -p[1], -p[2], -p[3], sT)
+    for i in range(n):
+        G[i] = p[sT + i]
+        S[i] = p[CHAIN_HEAD + CHAIN_LINK * i + 19] * qd[i]
+
+
+def chain_scratch(n: int) -> int:
+    """Floats of scratch a chain of n links needs after its parameters."""
+    return 9 * n + 3 * n + 9 * (n + 1) + 6 * n + n
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -838,5 +1060,14 @@ def _run_10(mp, mc, ep, ec, has_coulomb, *args):
     run_loop(10, mp, mc, 10, ep, ec, False, *args)
 
 
+@njit(cache=True)
+def _run_11(mp, mc, ep, ec, has_coulomb, *args):
+    """run_loop for serial chains (serial_chain, puma_560)."""
+    if has_coulomb:
+        run_loop(11, mp, mc, 11, ep, ec, True, *args)
+    else:
+        run_loop(11, mp, mc, 11, ep, ec, False, *args)
+
+
 #: model code -> its compiled loop.
-RUNNERS = (_run_0, _run_1, _run_2, _run_3, _run_4, _run_5, _run_6, _run_7, _run_8, _run_9, _run_10)
+RUNNERS = (_run_0, _run_1, _run_2, _run_3, _run_4, _run_5, _run_6, _run_7, _run_8, _run_9, _run_10, _run_11)
