@@ -300,9 +300,9 @@ CONSERVATIVE_CASES = [c for c in ARM_CASES if "viscous" not in c[1]] + [
 #: Simulated seconds per model (default 5 s). The Newton-Euler serial chain costs ~1 ms
 #: per forward_dynamics call, 20 s for a 5 s run; 1 s of it still exercises its V and G
 #: over a large swing, and its default is the two-link arm that runs the full 5 s here.
-#: The PUMA 560 (six joints, ~2.5 ms a call here) gets 0.5 s: its full 5 s (measured: drift
+#: The PUMA 560 (six joints, ~2.5 ms a call here) gets 0.2 s: its full 5 s (measured: drift
 #: well inside the bound) runs on the compiled loop in tests/test_fast_path.py.
-ENERGY_SECONDS = {"serial_chain": 1.0, "puma_560": 0.5}
+ENERGY_SECONDS = {"serial_chain": 1.0, "puma_560": 0.2}
 
 
 @pytest.mark.parametrize("case", CONSERVATIVE_CASES, ids=case_id)
