@@ -219,6 +219,7 @@ def test_the_lyapunov_exercises_laws_carry_their_v_and_its_level_sets(client, la
         assert np.max(np.abs(vw - vw[0] - sum_w)) < 1e-2 * vw[0]
     body = client.post("/api/simulations", json=doc).json()
     assert body["status"] == "ok", body["message"]
+    assert body["lyapunov"]["potential"] is (law == "exercise_10_15")  # the page names v from this
     t, v, vdot = (np.array(x) for x in (body["t"], body["lyapunov"]["v"], body["lyapunov"]["vdot"]))
     assert len(t) == 3001 and np.all(vdot <= 1e-9 * v[0]) and np.all(np.diff(v) <= 1e-6 * v[0])
     integral = np.concatenate([[0.0], np.cumsum(0.5 * (vdot[1:] + vdot[:-1]) * np.diff(t))])

@@ -61,18 +61,17 @@ REGULATOR_LYAPUNOV: dict[str, bool] = {"pd_gravity": False, "exercise_10_11": Fa
 
 
 def regulator_energy(model: Model, q: np.ndarray, qd: np.ndarray, q_d: np.ndarray, kp: np.ndarray, *,
-                     potential: bool = False) -> np.ndarray:
-    """v = 1/2 qd^T M(q) qd + 1/2 E^T Kp E (eq. 10.47), plus the potential energy with ``potential``, at each row.
+                     rest: Optional[float] = None) -> np.ndarray:
+    """v = 1/2 qd^T M(q) qd + 1/2 E^T Kp E (eq. 10.47), at each row; with ``rest``, plus P(q) - ``rest``.
 
     The energy of the arm and of a spring Kp pulling it to the set point: the Lyapunov function of Example
     10.6 and of the regulators of Exercises 10.11 and 10.12. A law without a gravity model (Exercise 10.15)
     lets gravity do work, so its function adds the potential energy P (G = dP/dq), less its value at the rest
-    point (:func:`rest_energy`), which is then the minimum, v = 0, not E = 0.
+    point, ``rest`` = :func:`rest_energy`, which is then the minimum, v = 0, not E = 0.
     """
     v = pd_gravity_lyapunov(model, q, qd, q_d, kp)
-    if potential:
-        goal = np.atleast_2d(q_d)[-1]
-        v = v + np.array([model.potential_energy(qk) for qk in np.atleast_2d(q)]) - rest_energy(model, goal, kp)
+    if rest is not None:
+        v = v + np.array([model.potential_energy(qk) for qk in np.atleast_2d(q)]) - rest
     return v
 
 

@@ -162,6 +162,8 @@ class Lyapunov(BaseModel):
     v: list[Optional[float]]
     vdot: list[Optional[float]]
     plane: Optional[LyapunovPlane] = Field(None, description="one-joint plants: v tabulated over the state plane")
+    potential: bool = Field(False, description="v includes the potential energy (a law without a gravity model, "
+                                               "Exercise 10.15): zero where the arm rests, not at E = 0")
 
 
 class SimulationResponse(BaseModel):

@@ -165,16 +165,17 @@ def lyapunov_overlay(scenario: Scenario, plant: Model, result: SimResult, idx: n
     kp = gain_vector(p.kp, n, "kp")
     q, qd, q_d = result.q[idx], result.qd[idx], result.q_d[idx]
     try:
-        v = regulator_energy(plant, q, qd, q_d, kp, potential=potential)
+        rest = rest_energy(plant, q_d[-1], kp) if potential else None
+        v = regulator_energy(plant, q, qd, q_d, kp, rest=rest)
         if name == "pd_gravity":
             vdot = pd_gravity_vdot(qd, gain_vector(p.kd, n, "kd", allow_zero=True))
         else:
             vdot = regulator_energy_rate(plant, q, qd, q_d, result.tau[idx], kp, potential=potential)
-        plane = _lyapunov_plane(plant, result, idx, kp, potential) if n == 1 else None
+        plane = _lyapunov_plane(plant, result, idx, kp, rest) if n == 1 else None
     except (ValueError, np.linalg.LinAlgError):
         return None  # the plant left its domain at the end of the run
     # plane: None for several joints, as the answer's schema (app.api.schemas.Lyapunov) has it
-    return {"v": v, "vdot": vdot, "plane": plane}
+    return {"v": v, "vdot": vdot, "plane": plane, "potential": potential}
 
 
 #: Grid points per axis of the (e, e_dot) plane on which v is tabulated for a one-joint plant.
@@ -182,9 +183,9 @@ PLANE_POINTS = 41
 
 
 def _lyapunov_plane(plant: Model, result: SimResult, idx: np.ndarray, kp: np.ndarray,
-                    potential: bool = False) -> dict[str, Any]:
+                    rest: float | None = None) -> dict[str, Any]:
     """v(e, e_dot) on a grid over the run's part of the state plane (one joint, set point held):
-    v = 1/2 M(q_d - e) e_dot^2 + 1/2 kp e^2 (+ P(q_d - e) less its rest value), so that the page can draw its level
+    v = 1/2 M(q_d - e) e_dot^2 + 1/2 kp e^2 (+ P(q_d - e) - rest), so that the page can draw its level
     sets under the run."""
     q_d = float(result.q_d[-1, 0])
     e = result.q_d[idx, 0] - result.q[idx, 0]
@@ -194,9 +195,8 @@ def _lyapunov_plane(plant: Model, result: SimResult, idx: np.ndarray, kp: np.nda
     edg = np.linspace(-span(ed), span(ed), PLANE_POINTS)
     m = np.array([plant.mass_matrix(np.array([q_d - x]))[0, 0] for x in eg])
     v = 0.5 * m[None, :] * edg[:, None] ** 2 + 0.5 * float(kp[0]) * eg[None, :] ** 2  # rows: e_dot, columns: e
-    if potential:  # zero at the rest point, as along the run
-        ref = rest_energy(plant, np.array([q_d]), kp)
-        v = v + np.array([plant.potential_energy(np.array([q_d - x])) - ref for x in eg])[None, :]
+    if rest is not None:  # the potential energy, zero at the rest point, as along the run
+        v = v + np.array([plant.potential_energy(np.array([q_d - x])) - rest for x in eg])[None, :]
     return {"e": eg, "e_dot": edg, "v": v}
 
 

@@ -357,8 +357,8 @@ function fromHash() {
 async function loadAnimation(doc, response) {
   const body = { model: doc.model, t: response.t, q: response.q, q_d: response.q_d };
   state.anim = body;
-  const viz = await postJSON("/api/viz/animation", body);
   if (!state.view) return;  // the 3-D view could not be built (no WebGL): the plots still show the run
+  const viz = await postJSON("/api/viz/animation", body);
   state.view.load(viz.commands, viz.info);
   state.view.speed = Number($("speed").value);
   state.animStale = false;

@@ -90,8 +90,7 @@ export function drawRuns(B, refs = []) {
   const box = document.getElementById("lyap-box");
   if (B.response.lyapunov) {
     box.hidden = false;
-    const law = B.scenario && B.scenario.controller ? B.scenario.controller.name : "";
-    document.getElementById("h-lyap").textContent = law === "exercise_10_15"
+    document.getElementById("h-lyap").textContent = B.response.lyapunov.potential
       ? "Lyapunov function v(t) (eq. 10.47 plus the potential energy, log scale)"
       : "Lyapunov function v(t) (eq. 10.47, log scale)";
     const pos = (v) => v.map((x) => (x !== null && x > 0 ? x : null));
@@ -159,8 +158,7 @@ export function drawPhase(B, refs, names, unit) {
   const lay = layout(`e_dot [${unit}/s]`, { xaxis: { title: { text: `e [${unit}]`, standoff: 4 }, zeroline: true } });
   P.react(gd, traces, lay, CONFIG);
   const note = document.getElementById("phase-note");
-  const law = B.scenario && B.scenario.controller ? B.scenario.controller.name : "";
-  const vText = law === "exercise_10_15"
+  const vText = r.lyapunov && r.lyapunov.potential
     ? "v = 1/2 M e_dot^2 + 1/2 kp e^2 + P(q) - P(q*) (the potential energy added: the law has no gravity model, so v is least, 0, where the arm rests, short of e = 0)"
     : "v = 1/2 M e_dot^2 + 1/2 kp e^2 (eq. 10.47)";
   if (note) note.textContent = plane ? `Grey: level sets of ${vText}; the run crosses them inwards.`
