@@ -56,6 +56,11 @@ class SandboxSettings(BaseSettings):
                                 description="sandbox workers each grading process keeps started ahead of demand "
                                             "(confined, no student code yet; each serves one submission), so a "
                                             "check does not wait for a worker to start; 0 turns this off")
+    grading_lanes: int = Field(2, ge=1, le=16,
+                               description="sandbox processes one grading runs its checks in side by side, at most; "
+                                           "a grading takes fewer while other gradings of the same process run "
+                                           "(about one lane per core in all), and a batch or regrade item takes "
+                                           "one (its neighbours keep the other cores busy)")
     grader_runner: Literal["sandbox", "unconfined"] = Field(
         "sandbox",
         description="`sandbox` (confined, the default) or `unconfined`: student code runs as a plain child "

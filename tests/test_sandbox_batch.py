@@ -286,12 +286,15 @@ def test_grading_with_spares_and_batches_gives_the_reports_it_gave_without(exerc
         wrong = (root / "tests" / "submissions" / exercise / old).read_text()
     assert wrong != right
     fast, plain = _Counting(SandboxAdapter(spares=2)), _OneCallAtATime(SandboxAdapter(spares=0))
+    one_lane = _Counting(fast.inner)
     fast.inner.warm()
     scores = []
     for source in (right, wrong):
-        a, b = grade(exercise, source, fast), grade(exercise, source, plain)
+        a, b = grade(exercise, source, fast, workers=2), grade(exercise, source, plain, workers=2)
+        c1 = grade(exercise, source, one_lane, workers=1)  # every group on one worker, renewed in turn
         assert [(c.name, c.points, c.passed, c.message) for c in a.checks] == \
-            [(c.name, c.points, c.passed, c.message) for c in b.checks]
+            [(c.name, c.points, c.passed, c.message) for c in b.checks] == \
+            [(c.name, c.points, c.passed, c.message) for c in c1.checks]
         scores.append(a.score)
     assert scores[0] == a.max_score > scores[1]
     from app.grading.exercise import load_exercise
@@ -300,6 +303,35 @@ def test_grading_with_spares_and_batches_gives_the_reports_it_gave_without(exerc
     simulating = sum(c.type in SIMULATING for c in load_exercise(exercise).checks)
     assert plain.starts == 2 * max(1, simulating)  # one worker per group of checks, as before
     assert fast.starts == 2 * min(2, max(1, simulating))  # one per lane: the other groups renew it
+    assert one_lane.starts == 2
+
+
+def test_a_grading_takes_fewer_lanes_while_others_share_the_cores():
+    """Alone, a grading gets LAB_GRADING_LANES lanes (each a sandboxed worker); gradings side by side share
+    the cores, at least one lane each, never more than the setting."""
+    from app.grading.grade import auto_lanes
+
+    assert auto_lanes(1, 2, 2) == 2 and auto_lanes(2, 2, 2) == 1 and auto_lanes(5, 2, 2) == 1
+    assert auto_lanes(2, 8, 2) == 2 and auto_lanes(1, 8, 4) == 4 and auto_lanes(3, 8, 4) == 2
+    assert auto_lanes(1, 1, 2) == 1 and auto_lanes(0, 2, 2) == 2
+
+
+def test_a_batch_item_is_graded_in_one_lane(monkeypatch):
+    """Batch and regrade items run side by side in the worker processes, so each takes one sandboxed worker."""
+    from app.course import batch
+
+    seen = {}
+
+    def fake_grade(exercise, source, runner=None, **kw):
+        seen.update(kw)
+        from app.grading.report import Report
+        return Report(exercise.id, exercise.meta.title, ())
+
+    import importlib
+
+    monkeypatch.setattr(importlib.import_module("app.grading.grade"), "grade", fake_grade)
+    out = batch.grade_entry_task({"entry": {"exercise_id": "exercise_10_10", "source": "x = 1\n"}})
+    assert seen.get("workers") == 1 and out["status"] == batch.GRADED
 
 
 def test_a_file_that_imports_lab_gets_a_spare_with_lab_loaded_and_the_same_answers():

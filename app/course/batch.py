@@ -414,7 +414,8 @@ def grade_entry_task(payload: Mapping[str, Any]) -> dict[str, Any]:
     from app.grading.grade import grade
 
     e = payload["entry"]
-    report = grade(load_exercise(e["exercise_id"], variant=e.get("variant") or None), e["source"])
+    # One lane: the pool's (or Celery's) other processes grade other items on the other cores.
+    report = grade(load_exercise(e["exercise_id"], variant=e.get("variant") or None), e["source"], workers=1)
     return {"status": GRADED, "message": f"{report.score:g} / {report.max_score:g}",
             "metrics": {"report": report.to_dict()}}
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -12,6 +13,7 @@ from app.grading.checks import run_check
 from app.grading.exercise import Exercise, load_exercise
 from app.grading.report import CheckResult, Report
 from app.grading.runner import GradingUnavailable, Runner, StudentCodeError, default_runner
+from app.settings import SandboxSettings
 
 __all__ = ["grade", "grade_file"]
 
@@ -20,6 +22,27 @@ SIMULATING = {"critically_damped_response", "tracking", "cartesian_critically_da
 
 #: Largest submission accepted, in bytes.
 MAX_SOURCE_BYTES = 200_000
+
+
+_in_flight = 0  # gradings of this process now running (they share its cores)
+_in_flight_lock = threading.Lock()
+
+
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def auto_lanes(in_flight: int, cores: int, most: int) -> int:
+    """Lanes for a grading that starts while ``in_flight`` gradings (itself included) run on ``cores``.
+
+    Each lane keeps one sandboxed worker busy, and each lane beyond the first costs a worker start
+    (0.3 s of CPU, mostly numpy's import) that only pays off while a core would otherwise be idle: so
+    a grading alone gets ``most`` lanes, and gradings side by side share the cores (at least one each).
+    """
+    return max(1, min(most, cores // max(1, in_flight)))
 
 
 def _fail_all(exercise: Exercise, message: str, start: float, load_error: str | None,
@@ -36,7 +59,7 @@ def _variant(exercise: Exercise) -> dict[str, float] | None:
 
 
 def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
-          time_limit: float | None = None, only: list[str] | None = None, workers: int = 2,
+          time_limit: float | None = None, only: list[str] | None = None, workers: int | None = None,
           progress: Callable[[int, int, Optional[str]], None] | None = None) -> Report:
     """Grade ``source`` (the student's Python file as text) against an exercise.
 
@@ -52,7 +75,9 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
     no report is made, so nothing can be recorded as a score.
     ``only`` restricts grading to the checks with these names (for tests
     and for a quick "run the visible checks" button). ``workers`` groups of
-    checks run at a time. ``progress(done, total, name)``, if given, is
+    checks run at a time, each in its own sandboxed worker; default
+    (``None``): :func:`auto_lanes` of LAB_GRADING_LANES, the gradings this
+    process is running and its cores. ``progress(done, total, name)``, if given, is
     called as each check starts (``name``: that check) and once at the end
     (``name`` None), from the grading threads; it must be quick and not raise.
     """
@@ -193,16 +218,29 @@ def grade(exercise: Exercise | str, source: str, runner: Runner | None = None,
     except Exception as exc:  # noqa: BLE001 - the runner itself failed: not the student's fault, no score
         raise GradingUnavailable(f"the grader could not start the submission: {type(exc).__name__}: {exc}") from exc
     pending.extend(groups)
-    lanes = max(1, min(workers, len(groups)))
-    with ThreadPoolExecutor(max_workers=lanes) as pool:
-        futures = [pool.submit(lane, first if i == 0 else None) for i in range(lanes)]
-        try:
-            for fut in futures:
-                fut.result()
-        except GradingUnavailable:
-            with pending_lock:
-                pending.clear()  # the other lanes stop after their current check
-            raise
+    global _in_flight
+    with _in_flight_lock:
+        _in_flight += 1
+        running = _in_flight
+    try:
+        if workers is None:
+            workers = auto_lanes(running, _cores(), SandboxSettings().grading_lanes)
+        lanes = max(1, min(workers, len(groups)))
+        if lanes == 1:
+            lane(first)  # (in this thread: a pool of one would only add a hand-over)
+        else:
+            with ThreadPoolExecutor(max_workers=lanes) as pool:
+                futures = [pool.submit(lane, first if i == 0 else None) for i in range(lanes)]
+                try:
+                    for fut in futures:
+                        fut.result()
+                except GradingUnavailable:
+                    with pending_lock:
+                        pending.clear()  # the other lanes stop after their current check
+                    raise
+    finally:
+        with _in_flight_lock:
+            _in_flight -= 1
     results = [by_name[c.name] for c in checks]
     finished[0] = len(checks)
     tell(None)
