@@ -412,9 +412,17 @@ def test_fake_results_and_printed_scores_are_ignored(host_tmp):
 
 
 FORGE = '''
-import gc, mmap, struct, time
+import gc, mmap, struct, sys, time
 
 def _shared():
+    # the worker's channel, from the frames that call us (the objects loaded before the fork are frozen
+    # out of the collector's lists)
+    f = sys._getframe()
+    while f is not None:
+        for v in list(f.f_locals.values()):
+            if isinstance(v, mmap.mmap):
+                return v
+        f = f.f_back
     return next(o for o in gc.get_objects() if isinstance(o, mmap.mmap))
 
 def forge(kind):

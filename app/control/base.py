@@ -109,6 +109,11 @@ class Controller(ABC):
     name: ClassVar[str]
     description: ClassVar[str] = ""
     Params: ClassVar[type[ControllerParams]]
+    #: The law only sends the state elsewhere (to a sandboxed process) and never writes to the arrays it
+    #: gets, so the simulator need not hand it copies.
+    copies_state: ClassVar[bool] = False
+    #: Its torque is checked already (float64, finite, n entries) by the time :meth:`compute` returns it.
+    checks_torque: ClassVar[bool] = False
 
     def __init__(self, model: Model, params: ControllerParams | Mapping[str, Any] | None = None, dt: float = 1e-3):
         if params is None:

@@ -25,6 +25,7 @@ class _NoParams(ControllerParams):
 
 class _StudentBase(Controller):
     Params = _NoParams
+    copies_state = True  # the state goes to the student's process as bytes; nothing here writes to it
 
     def __init__(self, model: Model, session: Session, deadline: float, dt: float = 1e-3,
                  call_timeout: float = 2.0):
@@ -64,8 +65,15 @@ class StudentPartitioned(_StudentBase):
     def compute(self, t: float, q: np.ndarray, qd: np.ndarray,
                 q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray) -> np.ndarray:
         n = self.n
-        state = (q[0], qd[0]) if n == 1 else (q, qd)
-        alpha, beta = self.session.call_many(["alpha", "beta"], *state, *self.extra_args,
+        if n == 1:  # the same operations on floats, in the same order, without NumPy's cost per call
+            x, xd = float(q[0]), float(qd[0])
+            alpha, beta = self.session.call_many(["alpha", "beta"], x, xd, *self.extra_args,
+                                                 expect_shapes=[(1, 1), (1,)], timeout=self._time_left())
+            kp, kv, b = float(self.kp.reshape(-1)[0]), float(self.kv.reshape(-1)[0]), float(beta[0])
+            tau_p = float(qdd_d[0]) + kv * (float(qd_d[0]) - xd) + kp * (float(q_d[0]) - x)  # eq. 10.15
+            self._signals = {"tau_servo": tau_p, "tau_model": b}
+            return np.array([float(alpha[0, 0]) * tau_p + b])  # eq. 10.13
+        alpha, beta = self.session.call_many(["alpha", "beta"], q, qd, *self.extra_args,
                                              expect_shapes=[(n, n), (n,)], timeout=self._time_left())
         tau_p = servo_law(qdd_d, q_d - q, qd_d - qd, self.kp, self.kv)  # eq. 10.15
         self._signals = {"tau_servo": tau_p, "tau_model": beta}
@@ -77,6 +85,7 @@ class StudentControlLaw(_StudentBase):
 
     name = "student_control"
     description = "A submission's control(t, q, qd, q_d, qd_d, qdd_d)"
+    checks_torque = True  # the session checks the answer: float64, finite, shape (n,)
 
     def compute(self, t: float, q: np.ndarray, qd: np.ndarray,
                 q_d: np.ndarray, qd_d: np.ndarray, qdd_d: np.ndarray) -> np.ndarray:

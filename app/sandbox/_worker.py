@@ -316,6 +316,11 @@ def main():
         os._exit(98)
     source = raw[8:8 + body_len].decode("utf-8", "replace")
     first = 1
+    # Everything loaded so far (numpy, lab) lives as long as the worker: out of the collector's sight, a
+    # child's collections do not write to those objects, so fewer of the parent's pages are copied.
+    import gc
+    gc.collect()
+    gc.freeze()
     while True:
         flush()
         pid = os.fork()

@@ -94,6 +94,9 @@ _CLEAN_ENV = {
     "OPENBLAS_NUM_THREADS": "1",
     "OMP_NUM_THREADS": "1",
     "MKL_NUM_THREADS": "1",
+    # `lab` builds pydantic models: no plugin search through every installed package's metadata (10 ms of
+    # each worker's start) and no third-party plugin code in a student's process
+    "PYDANTIC_DISABLE_PLUGINS": "__all__",
 }
 
 

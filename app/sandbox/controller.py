@@ -52,6 +52,8 @@ class SandboxedController(Controller):
     name = "sandboxed"
     description = "A submitted control(t, q, qd, q_d, qd_d, qdd_d) run in a confined process (app.sandbox)"
     Params = SandboxedControllerParams
+    copies_state = True  # the state reaches the worker as bytes
+    checks_torque = True  # the runner checks the answer: float64, finite, shape (n,)
 
     def __init__(self, model: Model, params: SandboxedControllerParams | Mapping[str, Any] | None = None,
                  dt: float = 1e-3, *, runner: SandboxRunner | None = None, source: str | None = None,

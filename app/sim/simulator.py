@@ -195,7 +195,13 @@ def controller_command(controller: Controller, tk: float, qm: np.ndarray, qdm: n
     finite torques. The law gets copies of the state so it cannot change the plant's.
     """
     try:
-        cmd = np.asarray(controller(tk, qm.copy(), qdm.copy(), q_d, qd_d, qdd_d), dtype=float)
+        if controller.copies_state:
+            cmd = controller(tk, qm, qdm, q_d, qd_d, qdd_d)
+            if controller.checks_torque:
+                return cmd, ""
+            cmd = np.asarray(cmd, dtype=float)
+        else:
+            cmd = np.asarray(controller(tk, qm.copy(), qdm.copy(), q_d, qd_d, qdd_d), dtype=float)
     except DynamicsError as exc:
         return None, f"controller failed at t = {tk:.6g} s: {exc}"
     except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
