@@ -1,16 +1,22 @@
 """Grading a class: N copies of the programming exercise's reference solution (a benchmark, not a test).
 
-Run:  python -m bench.grading [--submissions 6] [--workers 2]
+Run:  python -m bench.grading [--submissions 6] [--workers 2] [--mode batch|threads]
 
-Grades ``--submissions`` copies of ``solutions/programming_exercise.py``
-with ``app.grading.grade`` -- every check, the student's code confined by
-the project's sandbox as for a real submission -- ``--workers`` submissions
-at a time (threads; the work happens in the sandboxed processes), and
-reports the time per submission and the projected time for a class of 200
-(linear in the number of submissions: they are independent). Every copy must
-get the full score, or the figure means nothing. On a machine shared with
-other jobs the projection is pessimistic; for the figure of the issue run
-``--submissions 200`` on a quiet 2-core machine.
+Grades ``--submissions`` copies of ``solutions/programming_exercise.py``, every check, the student's
+code confined by the project's sandbox as for a real submission, ``--workers`` at a time:
+
+* ``--mode batch`` (default): the way an instructor grades a class (``python -m app grade-batch``, a
+  regrade, an upload): one job of N items on the local job executor, whose ``--workers`` worker
+  processes (LAB_WORKERS) grade one item each at a time. The executor and its processes are warmed
+  up first with a job of one item per worker, as a running server's are; the time is from submitting
+  the job to its last result.
+* ``--mode threads``: ``app.grading.grade`` from ``--workers`` threads of this process, as the server's
+  interactive grading threads call it (the gradings share this process's interpreter lock).
+
+Reports the time per submission and the projection for a class of ``--class-size`` (linear in the
+number of submissions: they are independent). Every copy must get the full score, or the figure means
+nothing. Goal (issue 16, a quiet 2-core machine): 200 submissions in at most 2 minutes; for that figure
+run ``--submissions 200``.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -29,22 +36,43 @@ if str(ROOT) not in sys.path:
 EXERCISE = "programming_exercise"
 
 
-def main(argv: list[str] | None = None, out=print) -> list[str]:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--submissions", type=int, default=6)
-    ap.add_argument("--workers", type=int, default=2, help="submissions graded at the same time")
-    ap.add_argument("--class-size", type=int, default=200, help="class size to project to")
-    args = ap.parse_args(argv)
-    lines: list[str] = []
+def _batch(source: str, n: int, workers: int) -> tuple[float, list[tuple[float, float]], list[float]]:
+    """Wall time of a job of ``n`` items on ``workers`` warm processes; (score, max) and seconds per item."""
+    from app.course.batch import GRADED, BatchEntry, batch_results, submit_batch, wait
+    from app.jobs import LocalJobExecutor, LocalProcessPool
+    from app.store import Store
 
-    def emit(s: str = "") -> None:
-        out(s)
-        lines.append(s)
+    with tempfile.TemporaryDirectory(prefix="bench-grading-") as tmp:
+        store = Store(f"sqlite:///{tmp}/batch.db")
+        store.create_all()
+        pool = LocalProcessPool(workers, prestart=True)
+        executor = LocalJobExecutor(store, pool)
+        executor.start()
+        try:
+            warm = [BatchEntry(f"w{i}", EXERCISE, f"w{i}/{EXERCISE}.py", source) for i in range(workers)]
+            wait(executor, submit_batch(executor, warm, label="warm-up"), timeout=600, poll=0.05)
+            time.sleep(2.0)  # the spare sandbox workers the warm-up used are replaced
+            entries = [BatchEntry(f"s{i:03d}", EXERCISE, f"s{i:03d}/{EXERCISE}.py", source) for i in range(n)]
+            t0 = time.perf_counter()
+            job_id = submit_batch(executor, entries, label="bench")
+            final = wait(executor, job_id, timeout=3600, poll=0.05)
+            wall = time.perf_counter() - t0
+            results = batch_results(store, job_id)
+        finally:
+            executor.shutdown()
+            pool.shutdown()
+            store.close()
+    if final.status != "done" or any(status != GRADED for _, _, status, _ in results):
+        raise AssertionError(f"not every item was graded: {final}")
+    scores = [(r["score"], r["max_score"]) for _, r, _, _ in results]
+    per = [float(r.get("execution_time") or 0.0) for _, r, _, _ in results]
+    return wall, scores, per
 
+
+def _threads(source: str, n: int, workers: int) -> tuple[float, list[tuple[float, float]], list[float]]:
     from app.grading import grade
     from app.grading.runner import default_runner
 
-    source = (ROOT / "solutions" / f"{EXERCISE}.py").read_text()
     runner = default_runner()
     per: list[float] = []
 
@@ -54,23 +82,45 @@ def main(argv: list[str] | None = None, out=print) -> list[str]:
         per.append(time.perf_counter() - t0)
         return report
 
+    one(-1)  # imports and the compiled loops, once, as in a running server
+    per.clear()
+    time.sleep(2.0)
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=args.workers) as pool:
-        reports = list(pool.map(one, range(args.submissions)))
-    wall = time.perf_counter() - t0
-    scores = [(r.score, r.max_score) for r in reports]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        reports = list(pool.map(one, range(n)))
+    return time.perf_counter() - t0, [(r.score, r.max_score) for r in reports], per
+
+
+def main(argv: list[str] | None = None, out=print) -> list[str]:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--submissions", type=int, default=6)
+    ap.add_argument("--workers", type=int, default=2, help="submissions graded at the same time")
+    ap.add_argument("--mode", choices=["batch", "threads"], default="batch",
+                    help="a job on the worker processes (grade-batch, regrades) or threads of one process")
+    ap.add_argument("--class-size", type=int, default=200, help="class size to project to")
+    args = ap.parse_args(argv)
+    lines: list[str] = []
+
+    def emit(s: str = "") -> None:
+        out(s)
+        lines.append(s)
+
+    source = (ROOT / "solutions" / f"{EXERCISE}.py").read_text()
+    run = _batch if args.mode == "batch" else _threads
+    wall, scores, per = run(source, args.submissions, args.workers)
     full = all(abs(s - m) < 1e-9 for s, m in scores)
     per_sub = wall / args.submissions
     projected = per_sub * args.class_size
-    emit(f"Runner: {type(runner).__name__}. {args.submissions} submissions of the reference solution, "
-         f"{args.workers} at a time: {wall:.1f} s wall, {per_sub:.2f} s per submission "
-         f"(each one alone took median {statistics.median(per):.2f} s, max {max(per):.2f} s); "
-         f"all full score: {'yes' if full else 'NO ' + str(scores)}.")
+    how = (f"a job on {args.workers} worker processes" if args.mode == "batch"
+           else f"{args.workers} threads of one process")
+    emit(f"{args.submissions} submissions of the reference solution, {how}: {wall:.1f} s wall, "
+         f"{per_sub:.2f} s per submission (each one took median {statistics.median(per):.2f} s, "
+         f"max {max(per):.2f} s); all full score: {'yes' if full else 'NO ' + str(scores)}.")
     emit()
-    emit("| submissions | at a time | wall [s] | per submission [s] | projected for "
+    emit("| submissions | how | wall [s] | per submission [s] | projected for "
          f"{args.class_size} [min] | goal |")
-    emit("|---:|---:|---:|---:|---:|---|")
-    emit(f"| {args.submissions} | {args.workers} | {wall:.1f} | {per_sub:.2f} | {projected / 60:.1f} | < 5 min |")
+    emit("|---:|---|---:|---:|---:|---|")
+    emit(f"| {args.submissions} | {how} | {wall:.1f} | {per_sub:.2f} | {projected / 60:.2f} | <= 2 min |")
     return lines
 
 

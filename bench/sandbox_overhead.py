@@ -11,7 +11,8 @@ arguments (t and five 3-vectors):
   between calls, which leaves the caches colder);
 * sandboxed: ``SandboxRunner.call(..., expect_shape=(3,))`` into the confined
   worker, likewise, with the default ``pin=True`` (the runner pairs worker and
-  caller on one CPU when it sees them apart, see ``app/sandbox/runner.py``)
+  caller on one CPU when it sees them apart, if a trial of both ways found
+  pairing faster on this machine; see ``app/sandbox/runner.py``)
   and, for comparison, ``pin=False`` (placement left to the kernel).
 
 Blocks of ``--calls`` calls of every variant are interleaved ``--repeats``

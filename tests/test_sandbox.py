@@ -366,7 +366,7 @@ INSPECT = textwrap.dedent("""
     def has_key(i):
         return float(sorted(os.environ)[int(i)] in
                      ("PATH", "LANG", "LC_ALL", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
-                      "MKL_NUM_THREADS", "HOME", "TMPDIR", "PWD"))
+                      "MKL_NUM_THREADS", "PYDANTIC_DISABLE_PLUGINS", "HOME", "TMPDIR", "PWD"))
 
     def ids():
         return [os.getuid(), os.geteuid(), os.getgid(), len(os.getgroups())]
@@ -532,3 +532,34 @@ def test_session_runner_matches_the_graders_runner_protocol():
         assert [a.tolist() for a in session.call_many(["beta", "beta"], 1.0, 2.0)] == [2.0, 2.0]
     finally:
         session.close()
+
+
+def test_pairing_worker_and_caller_is_kept_only_where_a_trial_measured_it_faster():
+    """Whether pinning the worker to the caller's CPU pays depends on the machine (it halved a round trip
+    on one kind of VM and cost 15 % on another), so each runner measures it: after a warm-up, blocks of
+    calls with the worker left alone and paired, in turn, then the faster way (pairing only if clearly
+    faster) until the next trial. Pairing is a speed hint only: the answers are the same either way."""
+    from app.sandbox import runner as rm
+
+    r = SandboxRunner("def f(x):\n    return 2.0 * x\n", FAST)
+    r._pin = True
+    blocks = [r._placement() for _ in range(rm._TRIAL_SKIP + 2 * rm._TRIAL)]
+    b = rm._TRIAL_BLOCK
+    assert blocks[:rm._TRIAL_SKIP] == [-1] * rm._TRIAL_SKIP
+    trial = blocks[rm._TRIAL_SKIP:]
+    assert trial.count(0) == trial.count(1) == rm._TRIAL
+    assert trial[:2 * b] == [0] * b + [1] * b
+    r._trial_ns = [100_000, 95_000]  # paired 5 % faster: not worth pinning for
+    assert r._placement() == -1 and r._pairing is False
+    r._calls = rm._TRIAL_EVERY  # the next call starts a new trial
+    blocks = [r._placement() for _ in range(rm._TRIAL_SKIP + 2 * rm._TRIAL)]
+    assert r._pairing is None and blocks.count(1) == rm._TRIAL
+    r._trial_ns = [100_000, 60_000]
+    r._placement()
+    assert r._pairing is True
+    with SandboxRunner("def f(x):\n    return 2.0 * x\n", FAST) as live:
+        answers = [float(live.call("f", float(i))[()]) for i in range(rm._TRIAL_SKIP + 2 * rm._TRIAL + 50)]
+        assert answers == [2.0 * i for i in range(len(answers))]
+        assert live._pairing in (True, False)  # decided by its own measurement
+        if live._pairing is False:
+            assert live._pair == 0 and live._ch.hint == 0  # the last paired block released the worker

@@ -25,8 +25,10 @@ uses no CPU. A hand-over on one CPU costs a few microseconds (the woken worker
 often runs at once and answers before the caller even sleeps); waking a
 sleeping process on another CPU that is idle costs tens of microseconds on a
 virtual machine, and the kernel prefers exactly that when a CPU is idle, which
-made the median round trip slow on a quiet machine. So when the worker
-answers from another CPU than the caller's, the runner *pairs* them for the
+made the median round trip slow on a quiet machine of one kind (on another
+kind it is the faster way, so each runner first measures both, see _TRIAL,
+and pairs only where pairing was clearly faster). When pairing pays and the
+worker answers from another CPU than the caller's, the runner *pairs* them for the
 next calls: the worker pins itself to the CPU the caller names in the shared
 memory, and once the caller has been woken on another CPU as well, its thread
 also stays on that CPU while it sleeps for an answer (only during the sleep:
@@ -75,6 +77,12 @@ _SIGNALS = {4: "SIGILL", 6: "SIGABRT", 7: "SIGBUS", 8: "SIGFPE", 9: "SIGKILL", 1
 _UNPACKERS: dict[int, Any] = {}
 #: Calls that stay paired on one CPU once the worker was seen answering from another one.
 _PAIR_CALLS = 4096
+#: Whether pairing pays is measured, not assumed (it did on one kind of VM and cost 15 % on another): after
+#: _TRIAL_SKIP calls of warming up, _TRIAL calls with the worker where the kernel puts it and _TRIAL calls
+#: paired, in blocks of _TRIAL_BLOCK taken in turn; the faster way is kept until the trial comes round
+#: again, every _TRIAL_EVERY calls.
+_TRIAL_SKIP, _TRIAL, _TRIAL_EVERY = 32, 256, 16384
+_TRIAL_BLOCK = 32
 
 
 def _find_getcpu() -> Any:
@@ -170,6 +178,9 @@ class SandboxRunner:
         self.level: str | None = None
         self._pin = bool(pin) and _getcpu is not None
         self._pair = 0  # calls left with the worker kept on the caller's CPU
+        self._pairing: bool | None = None  # whether pairing was the faster in the last trial (None: trying)
+        self._calls = 0
+        self._trial_ns = [0, 0]  # round trips of the trial's free and paired blocks [ns]
         self._pin_sleep = 0  # calls left in which the caller also sleeps on that CPU
         self._lock = threading.RLock()
         self._sp: Spawned | None = None
@@ -551,6 +562,10 @@ class SandboxRunner:
             raise ValueError(f"the call's arguments are too large ({len(frame)} bytes, "
                              f"at most {ch.req_cap})")
         seq = self._seq = (self._seq + 1) & 0xFFFFFFFF
+        timed = -1
+        if self._pin:
+            timed = self._placement()
+            t0 = time.perf_counter_ns()
         ch.mv[OFF_REQ:OFF_REQ + len(frame)] = frame
         cpu = -1
         if self._pair:
@@ -574,9 +589,11 @@ class SandboxRunner:
                 self._pin_sleep = _PAIR_CALLS
         if self._pin_sleep:
             self._pin_sleep -= 1
-        if self._pin and not self._pair and ch.wcpu[0] != _getcpu() + 1:
+        if timed >= 0:
+            self._trial_ns[timed] += time.perf_counter_ns() - t0
+        if self._pairing and not self._pair and ch.wcpu[0] != _getcpu() + 1:
             # The worker answered from another CPU (the kernel likes to wake a
-            # process on an idle CPU, which is slow on a VM): pair for a while.
+            # process on an idle CPU, which is slow on some VMs): pair for a while.
             self._pair = _PAIR_CALLS
         if not seq & 1023:
             ch.drain_bell()  # rings of answers that were there before we waited
@@ -597,6 +614,31 @@ class SandboxRunner:
         if body_len2 != body_len:
             raise self._violation(function, "an answer that changed while it was read")
         return kind, count, buf
+
+    def _placement(self) -> int:
+        """Count this call in the pairing trial (see _TRIAL); the block its time goes to (0: the worker left
+        where the kernel puts it, 1: paired), or -1 when it is not timed."""
+        self._calls += 1
+        phase = self._calls % _TRIAL_EVERY
+        if phase == 1:  # a trial starts: nothing paired
+            self._pairing, self._trial_ns = None, [0, 0]
+            self._pair = self._pin_sleep = 0
+            ch = self._ch
+            if ch is not None and ch.hint:
+                ch.hint = ch.cpu[0] = 0
+        if self._pairing is not None or phase <= _TRIAL_SKIP:
+            return -1
+        k = phase - _TRIAL_SKIP - 1
+        if k < 2 * _TRIAL:
+            # short blocks, free and paired in turn, so that whatever else the machine does (a spare worker
+            # starting beside the first calls) slows both alike
+            block, at = divmod(k, _TRIAL_BLOCK)
+            if block & 1 and at == 0:
+                self._pair = _TRIAL_BLOCK  # this block's calls, paired; its last one releases the worker
+            return block & 1
+        free, paired = self._trial_ns  # the trial is over: pair (when seen apart) only if clearly faster
+        self._pairing = paired < 0.9 * free
+        return -1
 
     def _wait(self, done: Any, deadline: float, function: str | None, total_limited: bool = False,
               cpu: int = -1) -> None:
