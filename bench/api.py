@@ -35,6 +35,12 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 SCENARIO = json.loads((ROOT / "exercises/programming_exercise/scenario.json").read_text())
+#: Issue 21's run: the PUMA 560 under computed torque with the exact model, 5 s at 1 kHz, along the path of
+#: its playground preset (every joint moves; app/api/pages.py).
+PUMA = {"model": {"name": "puma_560"}, "controller": {"name": "computed_torque", "params": {"kp": 100, "kv": 20}},
+        "trajectory": {"type": "sinusoid", "offset": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
+                       "amplitude": [0.6, 0.3, 0.3, 0.6, 0.3, 0.6], "frequency": 0.3},
+        "duration": 5.0, "servo_rate": 1000}
 #: What the playground's live mode asks for (static/js/playground.js, LIVE_FIELDS).
 LIVE_FIELDS = "t,q,q_d,error,tau,signals,metrics,overlays"
 
@@ -125,8 +131,10 @@ def end_to_end(requests: int, workers: int, out) -> None:
         time.sleep(0.01)
     started = time.perf_counter() - t_start
     port = server.servers[0].sockets[0].getsockname()[1]
-    kinds = {"whole answer (default)": "/api/simulations",
-             f"live mode (?fields={LIVE_FIELDS})": f"/api/simulations?fields={LIVE_FIELDS}"}
+    kinds = {"whole answer (default)": ("/api/simulations", SCENARIO),
+             f"live mode (?fields={LIVE_FIELDS})": (f"/api/simulations?fields={LIVE_FIELDS}", SCENARIO),
+             "PUMA 560, computed torque, exact model (issue 21), whole answer": ("/api/simulations", PUMA)}
+    puma_error: list[float] = []
     times: dict[str, list[float]] = {k: [] for k in kinds}
     sizes: dict[str, set[tuple[int, int]]] = {k: set() for k in kinds}
     engines: set[str] = set()
@@ -141,15 +149,19 @@ def end_to_end(requests: int, workers: int, out) -> None:
             while warmer.state == "warming":
                 time.sleep(0.05)
             warm_s = time.perf_counter() - t_start
-            for _ in range(2 * workers):  # each worker loads the loop once
+            for _ in range(2 * workers):  # each worker loads the loops once
                 http.post("/api/simulations", json=SCENARIO)
+                http.post("/api/simulations", json=PUMA)
             for _ in range(requests):  # interleaved, so that every kind sees the same load
-                for kind, url in kinds.items():
+                for kind, (url, doc) in kinds.items():
                     t0 = time.perf_counter()
-                    r = http.post(url, json=SCENARIO)  # read and un-gzipped by httpx
+                    r = http.post(url, json=doc)  # read and un-gzipped by httpx
                     times[kind].append(time.perf_counter() - t0)
                     sizes[kind].add((len(r.content), r.num_bytes_downloaded))
-                    engines.add(r.json()["engine"])
+                    answer = r.json()
+                    engines.add(answer["engine"])
+                    if doc is PUMA:
+                        puma_error.append(max(abs(x) for x in answer["error"][-1]))
                 if mujoco_run is not None:
                     t0 = time.perf_counter()
                     mujoco_run()
@@ -178,6 +190,11 @@ def end_to_end(requests: int, workers: int, out) -> None:
         out(f"| MuJoCo's bare loop for the same run (bench/run.py (c)), between the requests | "
             f"{mj_median * 1e3:.1f} | {mj_times[int(0.1 * len(mj_times))] * 1e3:.1f} | "
             f"{mj_times[min(len(mj_times) - 1, int(0.9 * len(mj_times)))] * 1e3:.1f} | | | 1 |")
+    out()
+    puma_kind = next(k for k in kinds if k.startswith("PUMA"))
+    ratio = statistics.median(times[puma_kind]) / statistics.median(times["whole answer (default)"])
+    out(f"PUMA 560 request / three-link arm request in this run: {ratio:.2f} (issue 21's goal: at most 2); "
+        f"the PUMA's final tracking error {max(puma_error):.2e} rad (goal: below 1e-3).")
     out()
     if mj_median:
         out(f"Whole warm request / MuJoCo's loop in this run: "

@@ -228,22 +228,27 @@ def _random_chain(rng: np.random.Generator, n: int) -> SerialChain:
 
 @pytest.mark.parametrize("n", [1, 2, 3, 6, 12])
 def test_compiled_chain_terms_equal_the_newton_euler_of_the_plain_chain(n):
-    """M, V, G and the viscous friction of the compiled chain against SerialChain's NumPy Newton-Euler
-    (eqs. 6.45-6.53), at random states of random chains: the same operations in another order, so a few
-    ulps (measured <= 1e-15 relative); 1e-12 relative to the largest entry."""
-    from app.sim.fast.kernels import terms
+    """M (composite rigid bodies), V, G, V + G in one pass and the viscous friction of the compiled chain against
+    SerialChain's NumPy Newton-Euler (eqs. 6.45-6.53; M a pass per column), at random states of random chains
+    with prismatic joints and a payload: other sums of the same terms, so a few ulps (measured <= 6e-16
+    relative); 1e-12 relative to the largest entry."""
+    from app.sim.fast.kernels import _chain_plant, terms
     from app.sim.fast.models import pack_model
 
     rng = np.random.default_rng(n)
     chain = _random_chain(rng, n)
     p, _ = pack_model(chain)
     M, V, G, S = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n)
+    M2, B = np.empty((n, n)), np.empty(n)
     for _ in range(10):
         q, qd = rng.uniform(-2, 2, n), rng.uniform(-2, 2, n)
         assert terms(11, p, q, qd, M, V, G, S) == 0
+        bias = chain.velocity_terms(q, qd) + chain.gravity(q)
+        _chain_plant(p, q, qd, M2, B, S)  # M and V + G in one pass: what the plant and computed torque use
         for got, want in ((M, chain.mass_matrix(q)), (V, chain.velocity_terms(q, qd)), (G, chain.gravity(q)),
-                          (S, chain.smooth_friction(q, qd))):
+                          (S, chain.smooth_friction(q, qd)), (M2, chain.mass_matrix(q)), (B, bias)):
             assert np.max(np.abs(got - want)) <= 1e-12 * max(1.0, np.max(np.abs(want)))
+        assert np.array_equal(M, M.T)  # the composite-rigid-body M is symmetric by construction
 
 
 def test_chains_run_every_compiled_law_like_the_plain_loop():

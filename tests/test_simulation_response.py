@@ -277,7 +277,7 @@ def test_round_significant_equals_python_formatting():
     assert round_significant(np.zeros((0, 3)), 6).shape == (0, 3)
 
 
-@pytest.mark.parametrize("name", ["one_link_arm", "two_link_arm", "three_link_arm", "serial_chain"])
+@pytest.mark.parametrize("name", ["one_link_arm", "two_link_arm", "three_link_arm", "serial_chain", "puma_560"])
 def test_batched_kinematics_equal_joint_positions_bit_for_bit(name):
     from app.dynamics import get_model
 

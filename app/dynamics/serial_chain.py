@@ -304,10 +304,33 @@ class SerialChain(Arm):
         n + 1 points; otherwise there are n + 2.
         """
         q = as_vector(q, self._n, "q")
-        rotations, origins = self._base_frames(q)
+        return self._joint_positions_batch(q[None, :])[0]
+
+    def _joint_positions_batch(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`joint_positions` of each row of q, (k, n) -> (k, points, 3): the frames of eq. 3.6
+        composed over all rows at once (``joint_positions`` is this on one row, so both agree bit for bit)."""
+        k = len(q)
+        R = np.broadcast_to(_EYE3, (k, 3, 3))
+        origin = np.zeros((k, 3))
+        points = [origin]
         first = 2 if self._frame1_at_base else 1
-        points = [_ZERO3] + origins[first:] + [origins[-1] + rotations[-1] @ self._tool]
-        return np.array(points)
+        for i in range(self._n):
+            if self._revolute[i]:
+                theta, d = q[:, i] + self._theta0[i], np.full(k, self._d0[i])
+            else:
+                theta, d = np.full(k, self._theta0[i]), q[:, i] + self._d0[i]
+            ct, st, ca, sa = np.cos(theta), np.sin(theta), self._ca[i], self._sa[i]
+            Ri = np.zeros((k, 3, 3))
+            Ri[:, 0, 0], Ri[:, 0, 1] = ct, -st
+            Ri[:, 1, 0], Ri[:, 1, 1], Ri[:, 1, 2] = st * ca, ct * ca, -sa
+            Ri[:, 2, 0], Ri[:, 2, 1], Ri[:, 2, 2] = st * sa, ct * sa, ca
+            Pi = np.stack([np.full(k, self._a[i]), -sa * d, ca * d], axis=1)
+            origin = origin + np.einsum("kab,kb->ka", R, Pi)
+            R = np.einsum("kab,kbc->kac", R, Ri)
+            if i + 1 >= first:
+                points.append(origin)
+        points.append(origin + np.einsum("kab,b->ka", R, self._tool))
+        return np.stack(points, axis=1)
 
     def link_lengths(self) -> list[float]:
         """Distances between consecutive points of :meth:`joint_positions` at q = 0."""

@@ -222,6 +222,13 @@ def _chain_geometry(p, q, n, sR, sP):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def _rotate(p, r, x, y, z):
+    """R (x, y, z) for the row-major rotation at p[r:r + 9]."""
+    return (p[r] * x + p[r + 1] * y + p[r + 2] * z, p[r + 3] * x + p[r + 4] * y + p[r + 5] * z,
+            p[r + 6] * x + p[r + 7] * y + p[r + 8] * z)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _chain_inward(p, n, sR, sP, sF, sT):
     """The inward iterations, i = n .. 1 (eqs. 6.51-6.53), from the links' F, N at p[sF + 6 (i - 1)]; beyond
     link n, f = n = 0. The joint forces go to p[sT:sT + n]."""
@@ -234,12 +241,8 @@ def _chain_inward(p, n, sR, sP, sF, sT):
             rfx, rfy, rfz = fx, fy, fz
             rnx, rny, rnz = mx, my, mz
         else:
-            rfx = p[r] * fx + p[r + 1] * fy + p[r + 2] * fz
-            rfy = p[r + 3] * fx + p[r + 4] * fy + p[r + 5] * fz
-            rfz = p[r + 6] * fx + p[r + 7] * fy + p[r + 8] * fz
-            rnx = p[r] * mx + p[r + 1] * my + p[r + 2] * mz
-            rny = p[r + 3] * mx + p[r + 4] * my + p[r + 5] * mz
-            rnz = p[r + 6] * mx + p[r + 7] * my + p[r + 8] * mz
+            rfx, rfy, rfz = _rotate(p, r, fx, fy, fz)
+            rnx, rny, rnz = _rotate(p, r, mx, my, mz)
         f = sF + 6 * (i - 1)
         b = CHAIN_HEAD + CHAIN_LINK * (i - 1)
         Fx, Fy, Fz = p[f], p[f + 1], p[f + 2]
@@ -325,85 +328,120 @@ def _chain_rnea(p, n, sR, sP, sW, qd, use_qd, g0, g1, g2, sT):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _chain_mass_column(p, n, sR, sP, sW, sT, j, M):
-    """Column j of M: Newton-Euler with qd = 0, qdd = e_j and no gravity (SerialChain.mass_matrix's pass).
+def _chain_crba(p, n, sR, sP, sC, M):
+    """M(q) by the composite-rigid-body algorithm, on the geometry in p (what Newton-Euler with qd = 0 and
+    qdd = e_j gives column by column, in about a third of the operations).
 
-    With every velocity zero the Coriolis and centripetal products vanish, and the links before joint j
-    do not move, so the outward pass starts at link j + 1: the same sums as the full pass without its
-    zero terms (adding zeros changes no bit); a 5 s PUMA 560 run went from 63 ms to 44 ms with it.
+    With qd = 0 and only joint j accelerating, links j..n move as one rigid body: their composite (mass m,
+    first moment h and inertia J about frame j's origin, in frame j, built outward-in at p[sC + 13 (j - 1)])
+    needs the force f = z x h and moment J z (revolute; a prismatic joint: f = m z, moment h x z), which
+    the inward iteration (eqs. 6.51-6.53 without links of their own) carries to the joints below.
     """
-    # omega_dot, v_dot of frame i at sW + 6 i; frames 0..j are at rest
-    a = sW + 6 * j
-    for k in range(6):
-        p[a + k] = 0.0
-    for i in range(j, n):
-        r = sR + 9 * i
-        o = sP + 3 * i
-        a = sW + 6 * i
-        c = sW + 6 * (i + 1)
-        ax, ay, az = p[a], p[a + 1], p[a + 2]
-        px, py, pz = p[o], p[o + 1], p[o + 2]
-        ux = ay * pz - az * py + p[a + 3]
-        uy = az * px - ax * pz + p[a + 4]
-        uz = ax * py - ay * px + p[a + 5]
-        p[c] = p[r] * ax + p[r + 3] * ay + p[r + 6] * az
-        p[c + 1] = p[r + 1] * ax + p[r + 4] * ay + p[r + 7] * az
-        p[c + 2] = p[r + 2] * ax + p[r + 5] * ay + p[r + 8] * az
-        p[c + 3] = p[r] * ux + p[r + 3] * uy + p[r + 6] * uz
-        p[c + 4] = p[r + 1] * ux + p[r + 4] * uy + p[r + 7] * uz
-        p[c + 5] = p[r + 2] * ux + p[r + 5] * uy + p[r + 8] * uz
-        if i == j:
-            if p[CHAIN_HEAD + CHAIN_LINK * i] > 0.5:
-                p[c + 2] += 1.0
-            else:
-                p[c + 5] += 1.0
-    # F, N (eqs. 6.48-6.50 with omega = 0) of the moving links j+1..n; the links below carry none of their own
-    sF = sW + 9 * (n + 1)
-    for i in range(1, n + 1):
-        f = sF + 6 * (i - 1)
-        if i <= j:
-            for k in range(6):
-                p[f + k] = 0.0
-            continue
-        b = CHAIN_HEAD + CHAIN_LINK * (i - 1)
-        a = sW + 6 * i
-        ax, ay, az = p[a], p[a + 1], p[a + 2]
+    cm = 0.0
+    hx = hy = hz = 0.0
+    j00 = j01 = j02 = j10 = j11 = j12 = j20 = j21 = j22 = 0.0
+    for k in range(n, 0, -1):
+        if k < n:  # the composite of links k+1..n into frame k: h' = R h + m P, J' = R J R^T moved to frame k's origin
+            r = sR + 9 * k
+            o = sP + 3 * k
+            r0, r1, r2, r3, r4, r5, r6, r7, r8 = (p[r], p[r + 1], p[r + 2], p[r + 3], p[r + 4], p[r + 5],
+                                                  p[r + 6], p[r + 7], p[r + 8])
+            px, py, pz = p[o], p[o + 1], p[o + 2]
+            ux = r0 * hx + r1 * hy + r2 * hz
+            uy = r3 * hx + r4 * hy + r5 * hz
+            uz = r6 * hx + r7 * hy + r8 * hz
+            # A = R J, then R J R^T
+            a00 = r0 * j00 + r1 * j10 + r2 * j20; a01 = r0 * j01 + r1 * j11 + r2 * j21; a02 = r0 * j02 + r1 * j12 + r2 * j22
+            a10 = r3 * j00 + r4 * j10 + r5 * j20; a11 = r3 * j01 + r4 * j11 + r5 * j21; a12 = r3 * j02 + r4 * j12 + r5 * j22
+            a20 = r6 * j00 + r7 * j10 + r8 * j20; a21 = r6 * j01 + r7 * j11 + r8 * j21; a22 = r6 * j02 + r7 * j12 + r8 * j22
+            b00 = a00 * r0 + a01 * r1 + a02 * r2; b01 = a00 * r3 + a01 * r4 + a02 * r5; b02 = a00 * r6 + a01 * r7 + a02 * r8
+            b10 = a10 * r0 + a11 * r1 + a12 * r2; b11 = a10 * r3 + a11 * r4 + a12 * r5; b12 = a10 * r6 + a11 * r7 + a12 * r8
+            b20 = a20 * r0 + a21 * r1 + a22 * r2; b21 = a20 * r3 + a21 * r4 + a22 * r5; b22 = a20 * r6 + a21 * r7 + a22 * r8
+            # parallel axes: J_new = J + (2 u.P + m |P|^2) 1 - (u P^T + P u^T) - m P P^T
+            dg = 2.0 * (ux * px + uy * py + uz * pz) + cm * (px * px + py * py + pz * pz)
+            j00 = b00 + dg - 2.0 * ux * px - cm * px * px
+            j11 = b11 + dg - 2.0 * uy * py - cm * py * py
+            j22 = b22 + dg - 2.0 * uz * pz - cm * pz * pz
+            j01 = b01 - (ux * py + px * uy) - cm * px * py
+            j10 = b10 - (uy * px + py * ux) - cm * py * px
+            j02 = b02 - (ux * pz + px * uz) - cm * px * pz
+            j20 = b20 - (uz * px + pz * ux) - cm * pz * px
+            j12 = b12 - (uy * pz + py * uz) - cm * py * pz
+            j21 = b21 - (uz * py + pz * uy) - cm * pz * py
+            hx, hy, hz = ux + cm * px, uy + cm * py, uz + cm * pz
+        # link k itself: mass m at c, inertia I about its centre of mass: J = I + m (|c|^2 1 - c c^T), h = m c
+        b = CHAIN_HEAD + CHAIN_LINK * (k - 1)
         m = p[b + 6]
-        px, py, pz = p[b + 7], p[b + 8], p[b + 9]
-        p[f] = m * (ay * pz - az * py + p[a + 3])
-        p[f + 1] = m * (az * px - ax * pz + p[a + 4])
-        p[f + 2] = m * (ax * py - ay * px + p[a + 5])
+        cx, cy, cz = p[b + 7], p[b + 8], p[b + 9]
         I = b + 10
-        p[f + 3] = p[I] * ax + p[I + 1] * ay + p[I + 2] * az
-        p[f + 4] = p[I + 3] * ax + p[I + 4] * ay + p[I + 5] * az
-        p[f + 5] = p[I + 6] * ax + p[I + 7] * ay + p[I + 8] * az
-    _chain_inward(p, n, sR, sP, sF, sT)
-    for i in range(n):
-        M[i, j] = p[sT + i]
+        cc = cx * cx + cy * cy + cz * cz
+        j00 += p[I] + m * (cc - cx * cx); j01 += p[I + 1] - m * cx * cy; j02 += p[I + 2] - m * cx * cz
+        j10 += p[I + 3] - m * cy * cx; j11 += p[I + 4] + m * (cc - cy * cy); j12 += p[I + 5] - m * cy * cz
+        j20 += p[I + 6] - m * cz * cx; j21 += p[I + 7] - m * cz * cy; j22 += p[I + 8] + m * (cc - cz * cz)
+        hx += m * cx; hy += m * cy; hz += m * cz
+        cm += m
+        c = sC + 13 * (k - 1)
+        p[c] = cm; p[c + 1] = hx; p[c + 2] = hy; p[c + 3] = hz
+        p[c + 4] = j02; p[c + 5] = j12; p[c + 6] = j22   # J z, the only column of J the columns need
+    for j in range(n, 0, -1):
+        c = sC + 13 * (j - 1)
+        if p[CHAIN_HEAD + CHAIN_LINK * (j - 1)] > 0.5:
+            fx, fy, fz = -p[c + 2], p[c + 1], 0.0           # z x h
+            nx, ny, nz = p[c + 4], p[c + 5], p[c + 6]       # J z
+            M[j - 1, j - 1] = nz
+        else:
+            fx, fy, fz = 0.0, 0.0, p[c]                     # m z
+            nx, ny, nz = p[c + 2], -p[c + 1], 0.0           # h x z
+            M[j - 1, j - 1] = fz
+        for i in range(j - 1, 0, -1):  # to frame i (eqs. 6.51, 6.52 with no force of link i's own)
+            r = sR + 9 * i
+            o = sP + 3 * i
+            rfx, rfy, rfz = _rotate(p, r, fx, fy, fz)
+            rnx, rny, rnz = _rotate(p, r, nx, ny, nz)
+            ox, oy, oz = p[o], p[o + 1], p[o + 2]
+            fx, fy, fz = rfx, rfy, rfz
+            nx = rnx + (oy * rfz - oz * rfy)
+            ny = rny + (oz * rfx - ox * rfz)
+            nz = rnz + (ox * rfy - oy * rfx)
+            x = nz if p[CHAIN_HEAD + CHAIN_LINK * (i - 1)] > 0.5 else fz   # eq. 6.53
+            M[i - 1, j - 1] = x
+            M[j - 1, i - 1] = x
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _chain_terms(p, q, qd, M, V, G, S):
-    """M (a Newton-Euler pass per column, qdd = e_j, symmetrised), V, G and the viscous S of a serial chain."""
+    """M (the composite-rigid-body algorithm), V, G (Newton-Euler, eqs. 6.45-6.53) and the viscous S of a
+    serial chain."""
     n = int(p[0])
     sR = CHAIN_HEAD + CHAIN_LINK * n
     sP = sR + 9 * n
     sW = sP + 3 * n
     sT = sW + 9 * (n + 1) + 6 * n      # n torques
     _chain_geometry(p, q, n, sR, sP)
-    for j in range(n):
-        _chain_mass_column(p, n, sR, sP, sW, sT, j, M)
-    for i in range(n):
-        for j in range(i + 1, n):
-            s = 0.5 * (M[i, j] + M[j, i])
-            M[i, j] = s
-            M[j, i] = s
+    _chain_crba(p, n, sR, sP, sW, M)
     _chain_rnea(p, n, sR, sP, sW, qd, True, 0.0, 0.0, 0.0, sT)
     for i in range(n):
         V[i] = p[sT + i]
     _chain_rnea(p, n, sR, sP, sW, qd, False, -p[1], -p[2], -p[3], sT)
     for i in range(n):
         G[i] = p[sT + i]
+        S[i] = p[CHAIN_HEAD + CHAIN_LINK * i + 19] * qd[i]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _chain_plant(p, q, qd, M, B, S):
+    """What the plant's acceleration needs: M, the bias B = V + G in one Newton-Euler pass (qd and gravity
+    together, qdd = 0) instead of two, and S."""
+    n = int(p[0])
+    sR = CHAIN_HEAD + CHAIN_LINK * n
+    sP = sR + 9 * n
+    sW = sP + 3 * n
+    sT = sW + 9 * (n + 1) + 6 * n
+    _chain_geometry(p, q, n, sR, sP)
+    _chain_crba(p, n, sR, sP, sW, M)
+    _chain_rnea(p, n, sR, sP, sW, qd, True, -p[1], -p[2], -p[3], sT)
+    for i in range(n):
+        B[i] = p[sT + i]
         S[i] = p[CHAIN_HEAD + CHAIN_LINK * i + 19] * qd[i]
 
 
@@ -588,9 +626,16 @@ def acceleration(code, p, c, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, 
     ``taud`` is tau + tau_d. On return ``applied`` holds tau + tau_d - V - G.
     """
     n = q.shape[0]
-    bad = terms(code, p, q, qd, M, V, G, S)
-    for i in range(n):
-        applied[i] = taud[i] - V[i] - G[i]
+    if code == 11:  # a serial chain: V + G in one pass (V holds it, G is left zero)
+        _chain_plant(p, q, qd, M, V, S)
+        bad = 0
+        for i in range(n):
+            G[i] = 0.0
+            applied[i] = taud[i] - V[i]
+    else:
+        bad = terms(code, p, q, qd, M, V, G, S)
+        for i in range(n):
+            applied[i] = taud[i] - V[i] - G[i]
     if has_coulomb:
         karnopp(M, S, c, qd, applied, sv, f, stuck, KI, KA, KV)
     else:
@@ -659,7 +704,13 @@ def control(code, t, q, qd, q_d, qd_d, qdd_d, ecode, ep, ec, K, fl, ist, integ, 
             ist[2] = math.ceil(ist[1] * fl[F_RATIO] - 1e-6)
         for i in range(n):
             w1[i] = qdd_d[i] + K[1, i] * (qd_d[i] - qd[i]) + K[0, i] * (q_d[i] - q[i])  # tau', eq. 10.15
-        bad = terms(ecode, ep, q, qd, M, V, G, S)
+        if ecode == 11 and code == 0:  # computed torque on a chain: beta needs V + G only (one pass, in V)
+            _chain_plant(ep, q, qd, M, V, S)
+            for i in range(n):
+                G[i] = 0.0
+            bad = 0
+        else:
+            bad = terms(ecode, ep, q, qd, M, V, G, S)
         if code == 0:
             if bad:
                 return 1
