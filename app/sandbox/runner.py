@@ -563,7 +563,7 @@ class SandboxRunner:
                              f"at most {ch.req_cap})")
         seq = self._seq = (self._seq + 1) & 0xFFFFFFFF
         timed = -1
-        if self._pin:
+        if self._pin and function is not None:  # calls only: a load or renewal takes milliseconds
             timed = self._placement()
             t0 = time.perf_counter_ns()
         ch.mv[OFF_REQ:OFF_REQ + len(frame)] = frame
