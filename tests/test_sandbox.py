@@ -158,12 +158,14 @@ def test_calls_return_what_the_same_code_computes_in_process():
 
 
 def test_paired_calls_keep_the_worker_on_the_callers_cpu_and_an_idle_worker_sleeps():
-    # Pairing is what keeps a call a same-CPU hand-over (see app/sandbox/runner.py);
-    # the runner turns it on by itself when the worker answers from another CPU.
+    # Pairing is what keeps a call a same-CPU hand-over (see app/sandbox/runner.py); the runner turns
+    # it on by itself when the worker answers from another CPU, where its trial found pairing faster.
     from app.sandbox import runner as runner_module
     full = sorted(os.sched_getaffinity(0))
     with SandboxRunner(SOURCE, FAST) as r:
         if runner_module._getcpu is not None and len(full) > 1:
+            # past the trial, which found pairing the faster way
+            r._calls, r._pairing = runner_module._TRIAL_SKIP + 2 * runner_module._TRIAL + 1, True
             r._pair = 3
             got = r.call("affinity").tolist()
             assert got == [r._ch.hint - 1], (got, r._ch.hint)  # the CPU this thread ran on
