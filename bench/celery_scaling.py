@@ -61,8 +61,8 @@ def one_run(count: int, n: int, exercise: str) -> float:
     import redis
     import sqlalchemy
 
-    from app.course.batch import GRADED, BatchEntry, batch_results, submit_batch, wait
     from app.jobs.celery_executor import CeleryJobExecutor, make_celery_app
+    from bench.grading import run_job
     from app.store import Store
 
     queue = f"bench-{uuid.uuid4().hex[:10]}"
@@ -83,19 +83,9 @@ def one_run(count: int, n: int, exercise: str) -> float:
             if time.monotonic() > deadline:
                 raise RuntimeError("the workers did not start:\n" + "\n".join(
                     p.read_text()[-1500:] for p in logdir.glob("*.log")))
-        # one item each first, so that every worker has loaded the grader (as in a class, warm workers)
+        # two items per worker first, so that every worker has loaded the grader (as in a class, warm workers)
         executor = CeleryJobExecutor(store, app=app, queue=queue)
-        warm = [BatchEntry(f"w{i}", exercise, f"w{i}/{exercise}.py", source) for i in range(2 * count)]
-        wait(executor, submit_batch(executor, warm, label="warm"), timeout=300, poll=0.05)
-        entries = [BatchEntry(f"s{i:03d}", exercise, f"s{i:03d}/{exercise}.py", source) for i in range(n)]
-        t0 = time.perf_counter()
-        job_id = submit_batch(executor, entries, label="bench")
-        final = wait(executor, job_id, timeout=1800, poll=0.05)
-        wall = time.perf_counter() - t0
-        results = batch_results(store, job_id)
-        if final.status != "done" or any(s != GRADED or r["score"] != r["max_score"] for _, r, s, _ in results):
-            raise AssertionError(f"not every item got full marks: {final}")
-        return wall
+        return run_job(executor, store, exercise, source, n, warm=2 * count)[0]
     finally:
         _stop(procs)
         store.close()

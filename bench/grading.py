@@ -36,9 +36,29 @@ if str(ROOT) not in sys.path:
 EXERCISE = "programming_exercise"
 
 
+def run_job(executor, store, exercise: str, source: str, n: int, warm: int) -> tuple[float, list]:
+    """Grade ``n`` copies of ``source`` as one job on ``executor``, after a warm-up job of ``warm`` items (every
+    worker has loaded the grader, as in a class): seconds from submitting to the last result, and the items
+    (``batch_results``). Raises unless every item was graded with full marks. Shared with bench.celery_scaling."""
+    from app.course.batch import GRADED, BatchEntry, batch_results, submit_batch, wait
+
+    entries = [BatchEntry(f"w{i}", exercise, f"w{i}/{exercise}.py", source) for i in range(warm)]
+    wait(executor, submit_batch(executor, entries, label="warm-up"), timeout=600, poll=0.05)
+    time.sleep(2.0)  # the spare sandbox workers the warm-up used are replaced
+    entries = [BatchEntry(f"s{i:03d}", exercise, f"s{i:03d}/{exercise}.py", source) for i in range(n)]
+    t0 = time.perf_counter()
+    job_id = submit_batch(executor, entries, label="bench")
+    final = wait(executor, job_id, timeout=3600, poll=0.05)
+    wall = time.perf_counter() - t0
+    results = batch_results(store, job_id)
+    if final.status != "done" or any(status != GRADED or r["score"] != r["max_score"]
+                                     for _, r, status, _ in results):
+        raise AssertionError(f"not every item got full marks: {final}")
+    return wall, results
+
+
 def _batch(source: str, n: int, workers: int) -> tuple[float, list[tuple[float, float]], list[float]]:
     """Wall time of a job of ``n`` items on ``workers`` warm processes; (score, max) and seconds per item."""
-    from app.course.batch import GRADED, BatchEntry, batch_results, submit_batch, wait
     from app.jobs import LocalJobExecutor, LocalProcessPool
     from app.store import Store
 
@@ -49,21 +69,11 @@ def _batch(source: str, n: int, workers: int) -> tuple[float, list[tuple[float, 
         executor = LocalJobExecutor(store, pool)
         executor.start()
         try:
-            warm = [BatchEntry(f"w{i}", EXERCISE, f"w{i}/{EXERCISE}.py", source) for i in range(workers)]
-            wait(executor, submit_batch(executor, warm, label="warm-up"), timeout=600, poll=0.05)
-            time.sleep(2.0)  # the spare sandbox workers the warm-up used are replaced
-            entries = [BatchEntry(f"s{i:03d}", EXERCISE, f"s{i:03d}/{EXERCISE}.py", source) for i in range(n)]
-            t0 = time.perf_counter()
-            job_id = submit_batch(executor, entries, label="bench")
-            final = wait(executor, job_id, timeout=3600, poll=0.05)
-            wall = time.perf_counter() - t0
-            results = batch_results(store, job_id)
+            wall, results = run_job(executor, store, EXERCISE, source, n, warm=workers)
         finally:
             executor.shutdown()
             pool.shutdown()
             store.close()
-    if final.status != "done" or any(status != GRADED for _, _, status, _ in results):
-        raise AssertionError(f"not every item was graded: {final}")
     scores = [(r["score"], r["max_score"]) for _, r, _, _ in results]
     per = [float(r.get("execution_time") or 0.0) for _, r, _, _ in results]
     return wall, scores, per

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from sandbox_forgery import FIND_SHARED_MEMORY
 
 from app.sandbox import (BadReturnValue, Limits, MissingFunction, SandboxRunner, SandboxSessionRunner,
                          SubmissionCrashed, SubmissionError)
@@ -102,20 +103,7 @@ def test_bad_batches_are_refused_before_anything_is_sent(runner):
         runner.call_many(["alpha", "beta"], 1.0, 2.0, expect_shapes=[(1, 1)])
 
 
-FORGE = '''
-import gc, mmap, struct, sys, time
-
-def _shared():
-    # the worker's channel, from the frames that call us (the objects loaded before the fork are frozen
-    # out of the collector's lists)
-    f = sys._getframe()
-    while f is not None:
-        for v in list(f.f_locals.values()):
-            if isinstance(v, mmap.mmap):
-                return v
-        f = f.f_back
-    return next(o for o in gc.get_objects() if isinstance(o, mmap.mmap))
-
+FORGE = FIND_SHARED_MEMORY + '''
 def first(q):
     return q
 

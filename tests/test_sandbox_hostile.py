@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sandbox_forgery import FIND_SHARED_MEMORY
 
 from app.dynamics import OneLinkArm
 from app.sandbox import (BUBBLEWRAP, BadReturnValue, Limits, SandboxRunner, SubmissionCrashed,
@@ -411,20 +412,7 @@ def test_fake_results_and_printed_scores_are_ignored(host_tmp):
         assert "max_score\": 100, \"tests\": [{\"name\": \"all\"" not in Path("/tmp/results.json").read_text()
 
 
-FORGE = '''
-import gc, mmap, struct, sys, time
-
-def _shared():
-    # the worker's channel, from the frames that call us (the objects loaded before the fork are frozen
-    # out of the collector's lists)
-    f = sys._getframe()
-    while f is not None:
-        for v in list(f.f_locals.values()):
-            if isinstance(v, mmap.mmap):
-                return v
-        f = f.f_back
-    return next(o for o in gc.get_objects() if isinstance(o, mmap.mmap))
-
+FORGE = FIND_SHARED_MEMORY + '''
 def forge(kind):
     """Write a forged answer straight into the shared memory, then hang."""
     mm = _shared()

@@ -565,6 +565,7 @@ class SandboxRunner:
         timed = -1
         if self._pin and function is not None:  # calls only: a load or renewal takes milliseconds
             timed = self._placement()
+        if timed >= 0:
             t0 = time.perf_counter_ns()
         ch.mv[OFF_REQ:OFF_REQ + len(frame)] = frame
         cpu = -1

@@ -328,6 +328,17 @@ def _chain_rnea(p, n, sR, sP, sW, qd, use_qd, g0, g1, g2, sT):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def _chain_offsets(n):
+    """Where the scratch after a chain's n links starts: the rotations (9 n), the origins (3 n), the
+    Newton-Euler iterates (9 (n + 1), then F, N: 6 n; the composite bodies reuse them) and n torques."""
+    sR = CHAIN_HEAD + CHAIN_LINK * n
+    sP = sR + 9 * n
+    sW = sP + 3 * n
+    sT = sW + 9 * (n + 1) + 6 * n
+    return sR, sP, sW, sT
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _chain_crba(p, n, sR, sP, sC, M):
     """M(q) by the composite-rigid-body algorithm, on the geometry in p (what Newton-Euler with qd = 0 and
     qdd = e_j gives column by column, in about a third of the operations).
@@ -413,10 +424,7 @@ def _chain_terms(p, q, qd, M, V, G, S):
     """M (the composite-rigid-body algorithm), V, G (Newton-Euler, eqs. 6.45-6.53) and the viscous S of a
     serial chain."""
     n = int(p[0])
-    sR = CHAIN_HEAD + CHAIN_LINK * n
-    sP = sR + 9 * n
-    sW = sP + 3 * n
-    sT = sW + 9 * (n + 1) + 6 * n      # n torques
+    sR, sP, sW, sT = _chain_offsets(n)
     _chain_geometry(p, q, n, sR, sP)
     _chain_crba(p, n, sR, sP, sW, M)
     _chain_rnea(p, n, sR, sP, sW, qd, True, 0.0, 0.0, 0.0, sT)
@@ -433,10 +441,7 @@ def _chain_plant(p, q, qd, M, B, S):
     """What the plant's acceleration needs: M, the bias B = V + G in one Newton-Euler pass (qd and gravity
     together, qdd = 0) instead of two, and S."""
     n = int(p[0])
-    sR = CHAIN_HEAD + CHAIN_LINK * n
-    sP = sR + 9 * n
-    sW = sP + 3 * n
-    sT = sW + 9 * (n + 1) + 6 * n
+    sR, sP, sW, sT = _chain_offsets(n)
     _chain_geometry(p, q, n, sR, sP)
     _chain_crba(p, n, sR, sP, sW, M)
     _chain_rnea(p, n, sR, sP, sW, qd, True, -p[1], -p[2], -p[3], sT)
@@ -447,7 +452,7 @@ def _chain_plant(p, q, qd, M, B, S):
 
 def chain_scratch(n: int) -> int:
     """Floats of scratch a chain of n links needs after its parameters."""
-    return 9 * n + 3 * n + 9 * (n + 1) + 6 * n + n
+    return _chain_offsets(n)[3] + n - (CHAIN_HEAD + CHAIN_LINK * n)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
