@@ -83,7 +83,7 @@ _SECTIONS: list[dict[str, Any]] = [
          {"number": "10.6", "title": "PD control of a manipulator with gravity compensation", "preset": "two_link_arm"}]},
     {"number": "10.8", "title": "Cartesian-based control systems",
      "summary": "Servoing the tool in Cartesian space through the Jacobian (eqs. 10.52-10.54).", "examples": [],
-     "playground": ["cartesian_decoupling"]},
+     "playground": ["cartesian_decoupling", "puma_560_cartesian"]},
     {"number": "10.9", "title": "Adaptive control",
      "summary": "Adjusting the model's parameters while the arm moves (Fig. 10.16).", "examples": [],
      "playground": ["adaptive"]},
@@ -190,12 +190,25 @@ def _presets() -> dict[str, dict[str, Any]]:
             "model": {"name": "puma_560", "params": {"payload_mass": 2.0}},
             "controller": {"name": "pid", "params": {"kp": 400, "kv": 40, "ki": 0}},
             "trajectory": _PUMA_PATH, "duration": 5.0, "servo_rate": 1000}},
+        # Six joints for the three coordinates of the tool point: Cartesian decoupling with J^+ and a
+        # null-space servo holding the other three motions at the starting posture (app.control.cartesian_base)
+        "puma_560_cartesian": {"title": "PUMA 560: Cartesian control of the tool point", "scenario": {
+            "model": {"name": "puma_560", "params": {"tool": _PUMA_TOOL}},
+            "controller": {"name": "cartesian_decoupling", "params": {"k_cl": 100}},
+            "trajectory": _PUMA_TOOL_LINE, "duration": 5.0, "servo_rate": 1000}},
     }
 
 
 #: A path that moves every joint of the PUMA 560 (offsets away from the wrist singularity theta5 = 0).
 _PUMA_PATH = {"type": "sinusoid", "offset": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
               "amplitude": [0.6, 0.3, 0.3, 0.6, 0.3, 0.6], "frequency": 0.3}
+#: A tool point 0.1 m out along Z6 (a gripper's), so that the wrist joints move it too.
+_PUMA_TOOL = [0.0, 0.0, 0.1]
+#: The tool point on a 0.24 m straight line in 4 s, from its place at the posture (the offsets of _PUMA_PATH:
+#: start = K(posture) to 1e-6 m) 0.1 m back, 0.1 m down and 0.2 m sideways; the posture is held in the null space.
+_PUMA_TOOL_LINE = {"type": "cartesian", "posture": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
+                   "path": {"type": "cartesian_line", "start": [0.289383, 0.756353, -0.1501],
+                            "end": [0.189, 0.656, 0.05], "duration": 4.0}}
 
 
 @router.get("/api/presets", tags=["pages"], summary="Ready-made scenarios for the playground")
@@ -405,6 +418,10 @@ def _gains(name: str, params: dict[str, Any]) -> tuple[Any, Any]:
     k_cl = getattr(p, "k_cl", None)
     if k_cl is not None and (kp is None or kv is None):
         kp, kv = k_cl, 2.0 * float(np.sqrt(k_cl))
+    if (kp is None or kv is None) and hasattr(p, "servo_gains"):  # what the law itself uses when omitted
+        kp_default, kv_default = (float(g[0]) for g in type(p)().servo_gains(1))
+        kp = kp_default if kp is None else kp
+        kv = kv_default if kv is None else kv
     if kp is None or kv is None:
         raise ApiError(422, [(("body", "controller", "params"), f"{name} has no position and velocity gains (kp, kv)")])
     return kp, kv

@@ -28,6 +28,16 @@ def _map(client, model, controller, **extra):
     return r.json()
 
 
+def test_omitted_gains_are_the_laws_own_defaults(client):
+    # computed torque with kp, kv left out runs with 100 / 20 (eq. 10.18's critical pair); the map must say
+    # what that run does -- critically damped everywhere, zeta = 1 -- not refuse the request
+    out = _map(client, {"name": "two_link_arm"}, {"name": "computed_torque", "params": {}}, points=5)
+    assert out["available"] and np.allclose(out["zeta_range"], [1.0, 1.0], atol=1e-9)
+    given = _map(client, {"name": "two_link_arm"}, {"name": "computed_torque", "params": {"kp": 100, "kv": 20}},
+                 points=5)
+    assert given["z"] == out["z"]
+
+
 def test_fixed_gains_on_a_mass_damping_is_kv_over_2_sqrt_kp_m(client):
     # Exercise 10.10's block has mass m = 2 kg: PD gains act on it directly, m xdd + kv xd + kp x = 0,
     # so zeta = kv / (2 sqrt(kp m)) at every position (M does not depend on x)
