@@ -8,8 +8,12 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import PlainTextResponse
 
 from app.api import catalog
+from app.api.errors import ApiError
 from app.api.schemas import (ControllerItem, ErrorResponse, Health, JobResults, JobStatus, ModelItem,
-                             SimulationRequest, SimulationResponse, SweepAccepted, TrajectoryItem)
+                             SimulationRequest, SimulationResponse, SweepAccepted, TrajectoryItem, UrdfImport,
+                             UrdfModel)
+from app.arms.base import InputError
+from app.dynamics.urdf import chain_from_urdf
 from app.api.deps import current_principal
 from app.api.service import JOB_TOKEN_HEADER, Services
 from app.course.context import CourseError
@@ -49,6 +53,22 @@ def health(request: Request, response: Response) -> dict[str, Any]:
 def list_models() -> list[dict[str, Any]]:
     """Every registered plant: degrees of freedom, coordinates, parameter schema with the book's defaults."""
     return catalog.models()
+
+
+@router.post("/models/urdf", response_model=UrdfModel, tags=["catalog"], responses=_422,
+             summary="Read a URDF as a serial chain")
+def import_urdf(body: UrdfImport) -> dict[str, Any]:
+    """Read the URDF of a serial arm (revolute, continuous, prismatic and fixed joints) into the
+    parameters of a ``serial_chain``, with the same joint-space dynamics; put ``model`` into any
+    scenario. A URDF that is not XML, not a tree or not serial is a 422 that says why."""
+    try:
+        arm = chain_from_urdf(body.urdf)
+    except InputError as exc:
+        raise ApiError(422, [(("body", "urdf"), str(exc).removeprefix("urdf: "))]) from None
+    return {"name": arm.name, "n": len(arm.joint_names),
+            "model": {"name": "serial_chain", "params": arm.params.model_dump(mode="json")},
+            "joint_names": arm.joint_names, "link_names": arm.link_names, "base": arm.base.tolist(),
+            "limits": arm.limits, "notes": arm.notes}
 
 
 @router.get("/controllers", response_model=list[ControllerItem], tags=["catalog"], summary="Control laws")

@@ -8,10 +8,11 @@ from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.dynamics.urdf import MAX_URDF_BYTES
 from app.sim.scenario import Scenario
 
 __all__ = ["Health", "ModelItem", "ControllerItem", "TrajectoryItem", "SimulationRequest", "SimulationResponse",
-           "SweepAccepted", "JobStatus", "RunResult", "JobResults", "ErrorResponse", "PROGRAMMING_EXERCISE"]
+           "SweepAccepted", "UrdfImport", "UrdfModel", "JobStatus", "RunResult", "JobResults", "ErrorResponse", "PROGRAMMING_EXERCISE"]
 
 
 def _exercise() -> dict[str, Any]:
@@ -103,6 +104,30 @@ class TrajectoryItem(BaseModel):
     name: str = Field(description="the value of the trajectory's `type` field", examples=["sinusoid"])
     description: str
     params_schema: dict[str, Any] = Field(description="JSON schema of this trajectory type")
+
+
+class UrdfImport(BaseModel):
+    """A URDF document to read as a serial chain."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    urdf: str = Field(min_length=1, max_length=MAX_URDF_BYTES,
+                      description=f"the URDF (XML text) of a serial arm, at most {MAX_URDF_BYTES} bytes")
+
+
+class UrdfModel(BaseModel):
+    """A URDF read as a ``serial_chain``: ``model`` goes into a scenario as it is."""
+
+    name: str = Field(description="the robot's name in the URDF")
+    n: int = Field(description="number of moving joints")
+    model: dict[str, Any] = Field(description='the scenario\'s model: {"name": "serial_chain", "params": ...} '
+                                              "(modified DH, Craig eq. 3.6; task 'position', the tool point's x, y, z)")
+    joint_names: list[str] = Field(description="the URDF's moving joints, base to tool (joint i is entry i-1)")
+    link_names: list[list[str]] = Field(description="for each chain link, the URDF links that make it up")
+    base: list[list[float]] = Field(description="frame 0 in the URDF root link's frame (4 x 4): +Y0 is the "
+                                                "URDF's up, the origin on joint 1's axis")
+    limits: list[dict[str, Optional[float]]] = Field(description="each joint's URDF limits (not enforced)")
+    notes: list[str] = Field(description="what the conversion decided (tool point, merged links, what is not modelled)")
 
 
 class SimulationRequest(Scenario):

@@ -19,7 +19,8 @@ state.fields = { run: RUN_FIELDS, live: LIVE_FIELDS };
 
 const byName = (list, name) => list.find((x) => x.name === name);
 const model = () => byName(state.models, $("model-name").value);
-const nOf = () => (model() && model().n) || 1;
+// A chain's joint count is its number of links (an imported URDF, a preset); other models say theirs.
+const nOf = () => state.chainN || (model() && model().n) || 1;
 const fill = (n, x) => Array.from({ length: n }, () => x);
 
 // -- default trajectories sized to the plant ---------------------------------------------
@@ -162,6 +163,8 @@ function checkLoadable(doc) {
 function loadScenario(doc) {
   checkLoadable(doc);
   $("model-name").value = doc.model.name;
+  const links = doc.model.params && doc.model.params.links;
+  state.chainN = Array.isArray(links) ? links.length : null;
   buildModelForms(doc.model.params || {}, doc.model_estimate ? doc.model_estimate.params : null);
   $("controller-name").value = doc.controller.name;
   buildControllerForm(doc.controller.params || {});
@@ -557,6 +560,26 @@ function startViewer() {
   refreshScene();
 }
 
+/** Read the chosen URDF file through POST /api/models/urdf and make it the plant (a serial_chain). */
+async function importURDF() {
+  const file = $("urdf-file").files[0];
+  $("err-urdf").textContent = "";
+  $("urdf-status").textContent = "";
+  if (!file) return;
+  try {
+    const arm = await postJSON("/api/models/urdf", { urdf: await file.text() });
+    $("model-name").value = arm.model.name;
+    state.chainN = arm.n;
+    buildModelForms(arm.model.params);
+    buildTrajectoryForm();
+    for (const p of ["initial_state.q", "initial_state.qd", "disturbance.torque"]) setInput(p, "");
+    $("urdf-status").textContent = `${arm.name}: ${arm.n} joint${arm.n === 1 ? "" : "s"} (${arm.joint_names.join(", ")}). ${arm.notes.join("; ")}.`;
+    refreshScene();
+  } catch (err) {
+    $("err-urdf").textContent = err.message;
+  }
+}
+
 async function main() {
   whoami().then(showIdentity);  // the header's sign-in state; the playground itself needs no sign-in
   const [models, controllers, trajectories, presets] = await Promise.all(
@@ -568,12 +591,14 @@ async function main() {
   $("preset").append(...Object.entries(presets).map(([k, p]) => el("option", { value: k }, p.title || k)));
 
   $("model-name").addEventListener("change", () => {
+    state.chainN = null;
     buildModelForms();
     buildTrajectoryForm();
     // vectors sized for the previous plant would not fit the new one
     for (const p of ["initial_state.q", "initial_state.qd", "disturbance.torque"]) setInput(p, "");
     refreshScene();
   });
+  $("urdf-file").addEventListener("change", importURDF);
   $("controller-name").addEventListener("change", () => buildControllerForm());
   $("trajectory-type").addEventListener("change", () => buildTrajectoryForm());
   $("model-params").addEventListener("change", refreshScene);

@@ -354,6 +354,58 @@ def test_the_puma_560_preset_runs_and_shows_six_joints(page, server, artifacts):
     page.screenshot(path=str(artifacts / "playground-puma-560-1280.png"), full_page=False)
 
 
+#: A hand-written URDF of a small spatial arm: a waist about the vertical, shoulder and elbow about a horizontal
+#: axis, a tool frame on a fixed joint (ROS's z-up convention; meshes are referenced but never loaded).
+_DESK_ARM_URDF = """<?xml version="1.0"?>
+<robot name="desk_arm">
+  <link name="base_link"><visual><geometry><mesh filename="package://desk_arm/base.stl"/></geometry></visual></link>
+  <link name="waist"><inertial><origin xyz="0 0 0.05"/><mass value="1.5"/>
+    <inertia ixx="0.004" iyy="0.004" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="upper_arm"><inertial><origin xyz="0.15 0 0"/><mass value="1.0"/>
+    <inertia ixx="0.0005" iyy="0.008" izz="0.008" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="forearm"><inertial><origin xyz="0.12 0 0"/><mass value="0.6"/>
+    <inertia ixx="0.0003" iyy="0.003" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tool0"/>
+  <joint name="waist_yaw" type="revolute"><parent link="base_link"/><child link="waist"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="20" velocity="3"/></joint>
+  <joint name="shoulder" type="revolute"><parent link="waist"/><child link="upper_arm"/>
+    <origin xyz="0 0 0.1" rpy="0 0 0"/><axis xyz="0 -1 0"/><limit lower="-2" upper="2" effort="20" velocity="3"/></joint>
+  <joint name="elbow" type="revolute"><parent link="upper_arm"/><child link="forearm"/>
+    <origin xyz="0.3 0 0"/><axis xyz="0 -1 0"/><limit lower="-2.5" upper="2.5" effort="10" velocity="3"/></joint>
+  <joint name="flange" type="fixed"><parent link="forearm"/><child link="tool0"/><origin xyz="0.25 0 0"/></joint>
+</robot>
+"""
+
+
+def test_a_urdf_file_becomes_the_plant_and_runs(page, server, artifacts):
+    """Issue 21: an instructor's URDF, chosen in the playground's file box, becomes a serial chain (three
+    joints, named in the status line); computed torque tracks it and the 3-D view draws the arm."""
+    _open_playground(page, f"{server}/playground#preset=programming_exercise")
+    page.uncheck("#live")
+    page.set_input_files("#urdf-file", files=[{"name": "desk_arm.urdf", "mimeType": "application/xml",
+                                               "buffer": _DESK_ARM_URDF.encode()}])
+    wait_js(page, "document.getElementById('urdf-status').textContent.includes('3 joints')", timeout=15_000)
+    assert page.input_value("#model-name") == "serial_chain"
+    assert "waist_yaw, shoulder, elbow" in page.inner_text("#urdf-status")
+    assert "tool0" in page.inner_text("#urdf-status")
+    page.select_option("#controller-name", "computed_torque")
+    _run(page, 1)
+    assert page.evaluate("window.lab.runs.B.response.status") == "ok", page.inner_text("#status")
+    names = page.evaluate("document.getElementById('plot-error').data.map(d => d.name)")
+    assert [n for n in names if n.startswith("e theta")] == ["e theta1", "e theta2", "e theta3"], names
+    assert page.evaluate("window.lab.view && window.lab.view.duration > 0")
+    assert not page.console_errors, page.console_errors
+    painted(page)
+    page.screenshot(path=str(artifacts / "playground-urdf-1280.png"), full_page=False)
+    # a URDF that is not a serial chain: the reason, under the file box
+    page.set_input_files("#urdf-file", files=[{"name": "tree.urdf", "mimeType": "application/xml", "buffer": (
+        b'<robot name="t"><link name="a"/><link name="b"/><link name="c"/>'
+        b'<joint name="j1" type="revolute"><parent link="a"/><child link="b"/></joint>'
+        b'<joint name="j2" type="revolute"><parent link="a"/><child link="c"/></joint></robot>')}])
+    wait_js(page, "document.getElementById('err-urdf').textContent.length > 0", timeout=15_000)
+    assert "not a serial chain" in page.inner_text("#err-urdf")
+
+
 def test_notebook_keeps_runs_to_compare_and_never_across_joint_counts(page, server, artifacts):
     """Issue 19: comparing is off by default; runs kept in the notebook are drawn beside later ones (each its own
     dash) with a column in the table, can be hidden or removed, and a run of a plant with another joint count
