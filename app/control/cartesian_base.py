@@ -1,12 +1,29 @@
 """Shared parts of the Cartesian-based laws of Section 10.8 (Figs. 10.11-10.15).
 
 The task vector chi is the arm's ``tool_pose``: (x, y) for the two-link arm,
-(x, y, phi) for the three-link arm. The laws are written for a square
-Jacobian (``task_dim == n``); with more task components than joints (the
-one-link arm's (x, y)) "J^-1" is the least-squares inverse (J^T J)^-1 J^T,
-so only the component of the Cartesian error the arm can reach is
-controlled. Redundant arms (``task_dim < n``) are refused. Task-space gains
-have ``task_dim`` entries, joint-space gains ``n``.
+(x, y, phi) for the three-link arm, (x, y, z) of the tool point for the PUMA
+560. The laws are written for a square Jacobian (``task_dim == n``); with
+more task components than joints (the one-link arm's (x, y)) "J^-1" is the
+least-squares inverse (J^T J)^-1 J^T, so only the component of the
+Cartesian error the arm can reach is controlled. Task-space gains have
+``task_dim`` entries, joint-space gains ``n``.
+
+Redundant arms (``task_dim < n``)
+---------------------------------
+With fewer task components than joints (the PUMA 560's tool point, a
+three-link planar chain asked only for (x, y)) J is wide, J^-1 does not
+exist and n - task_dim joint motions leave chi unchanged: the self-motions
+of the null space of J. A law that resolves the redundancy uses the right
+pseudo-inverse J^+ = J^T (J J^T)^-1 (minimum-norm, J J^+ = I; damped near a
+singularity as below) in place of J^-1, and adds a *null-space posture
+term* through the projector N = I - J^+ J (J N = 0, so it does not move the
+tool) that servos the free motions toward a joint posture, so that they do
+not drift (:class:`NullSpaceParams`). Which laws do so is a class attribute,
+:attr:`CartesianController.redundancy_unsupported`: ``None`` for the laws
+that resolve redundancy, else the reason the law refuses a redundant arm
+(an :class:`InputError` naming it when the law is built). The square and
+tall cases never take the redundant branch: they compute exactly what they
+did before redundancy was supported.
 
 Where the desired Cartesian path comes from
 -------------------------------------------
@@ -27,8 +44,9 @@ Cartesian law therefore takes its desired task values in one of two ways:
 Singularities
 -------------
 Each tick records the manipulability w = sqrt(det(J J^T)) (= |det J|;
-l1 l2 |sin theta2| for both planar arms, in m^2) as the signal
-``manipulability``. Where a law needs J^-1 and w < ``min_manipulability``
+l1 l2 |sin theta2| for both planar arms, in m^2; for a wide J the product
+of its singular values) as the signal ``manipulability``. Where a law
+needs J^-1 (or J^+) and w < ``min_manipulability``
 it either raises :class:`DomainError` naming the time and configuration
 (the simulator reports ``controller_error`` with that message) or, with
 ``damping`` = lambda_max > 0, uses the damped least-squares inverse
@@ -40,15 +58,19 @@ singularity, so torques stay finite and continuous.
 from __future__ import annotations
 
 import math
+from typing import Annotated, ClassVar, Optional
 
 import numpy as np
 from pydantic import Field
 
 from app.control.base import Controller, ControllerParams, DesiredTrajectory
-from app.arms.base import Arm, DomainError, InputError
+from app.arms.base import Arm, DomainError, InputError, as_vector
 
-__all__ = ["SingularityParams", "CartesianController", "JointKinematics", "manipulability", "damped_inverse",
-           "TickClock"]
+__all__ = ["SingularityParams", "NullSpaceParams", "CartesianController", "JointKinematics", "manipulability",
+           "damped_inverse", "TickClock"]
+
+#: A finite joint value [rad or m], bounded like the trajectories' values.
+_Finite = Annotated[float, Field(allow_inf_nan=False, ge=-1e6, le=1e6)]
 
 
 class SingularityParams(ControllerParams):
@@ -64,6 +86,22 @@ class SingularityParams(ControllerParams):
                     "[task units, m]; 0 = raise an error there instead")
 
 
+class NullSpaceParams(ControllerParams):
+    """Where a redundant arm's null-space term servos the free joint motions (task_dim < n; unused otherwise).
+
+    The laws that resolve redundancy add their own null-space gains (``posture_kp``, ``posture_kv``, n
+    entries or one number, in the law's units) to this field.
+    """
+
+    posture: Optional[list[_Finite]] = Field(
+        None, min_length=1, max_length=100,
+        description="joint posture q_0 [rad or m], n entries, toward which a redundant arm's null-space term "
+                    "(task_dim < n) servos the joint motions the task leaves free, with qd_0 = qdd_0 = 0; "
+                    "default (null): the joint desired values the law is handed at each tick (q_d, qd_d, "
+                    "qdd_d), i.e. the planned joint path, or the posture held by a 'cartesian' trajectory "
+                    "with 'posture' (the initial configuration)")
+
+
 def manipulability(j: np.ndarray) -> float:
     """w = sqrt(det(J J^T)) (Yoshikawa's measure); |det J| for a square J, sqrt(det(J^T J)) for a tall one."""
     if j.shape[0] == j.shape[1]:
@@ -74,7 +112,8 @@ def manipulability(j: np.ndarray) -> float:
 
 def damped_inverse(j: np.ndarray, lam: float) -> np.ndarray:
     """The damped least-squares inverse: J^T (J J^T + lambda^2 I)^-1, or (J^T J + lambda^2 I)^-1 J^T for a
-    tall J (more task components than joints); J^-1 (or the least-squares inverse) when lambda = 0."""
+    tall J (more task components than joints); when lambda = 0, J^-1, the least-squares inverse of a tall J
+    or the right pseudo-inverse J^+ = J^T (J J^T)^-1 of a wide one (a redundant arm)."""
     if j.shape[0] > j.shape[1]:
         return np.linalg.inv(j.T @ j + lam * lam * np.eye(j.shape[1])) @ j.T
     return j.T @ np.linalg.inv(j @ j.T + lam * lam * np.eye(j.shape[0]))
@@ -143,6 +182,13 @@ class CartesianController(Controller):
     Cartesian decoupling to computed torque).
     """
 
+    #: ``None`` if the law resolves redundancy (task_dim < n: J^+ and a null-space posture term), else the
+    #: reason it cannot, which the :class:`InputError` refusing a redundant arm gives. The default is a
+    #: refusal, so that a law written for a square J (a subclass, a student's law) is never run on a wide one.
+    redundancy_unsupported: ClassVar[Optional[str]] = (
+        "the law is written for a Jacobian with at least one task component per joint (task_dim >= n) and has "
+        "no null-space term for the joint motions the task leaves free")
+
     def _gains(self) -> None:
         """Hook: expand the law's gains (joint gains have n entries, task gains ``self.m``)."""
 
@@ -150,12 +196,18 @@ class CartesianController(Controller):
         model = self.model
         self.kin = model if isinstance(model, Arm) else JointKinematics(model.n)
         self.m = int(self.kin.task_dim)
-        self._gains()
-        if self.m < model.n:
+        #: task_dim < n: the law takes its redundant branch (J^+, null-space posture term)
+        self.redundant = self.m < model.n
+        if self.redundant and self.redundancy_unsupported is not None:
             raise InputError(
-                f"{self.name} needs a task vector chi with at least one entry per joint (task_dim >= n; "
-                f"redundant arms would need null-space control); model "
-                f"{getattr(model, 'name', type(model).__name__)!r} has n = {model.n}, task_dim = {self.m}")
+                f"{self.name} cannot control a redundant arm: model "
+                f"{getattr(model, 'name', type(model).__name__)!r} has n = {model.n} joints but its task "
+                f"vector chi has task_dim = {self.m} entries, leaving {model.n - self.m} joint motion(s) free; "
+                f"{self.redundancy_unsupported}")
+        self._posture: np.ndarray | None = None
+        if isinstance(self.params, NullSpaceParams) and self.params.posture is not None:
+            self._posture = as_vector(self.params.posture, model.n, "posture")
+        self._gains()
         self._task_times: np.ndarray | None = None
         self._task_table: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
@@ -185,6 +237,9 @@ class CartesianController(Controller):
     def task_inverse(self, t: float, q: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, float]:
         """J^-1 (or its damped least-squares form near a singularity) and the manipulability.
 
+        For a tall J the least-squares inverse (J^T J)^-1 J^T, for a wide one (a redundant arm) the right
+        pseudo-inverse J^+ = J^T (J J^T)^-1; both damped the same way near a singularity.
+
         Raises
         ------
         DomainError
@@ -202,3 +257,19 @@ class CartesianController(Controller):
                 "give damping > 0 to use damped least squares there", q=q)
         ratio = w / w_min if w_min > 0 else 0.0
         return damped_inverse(j, lam_max * math.sqrt(max(0.0, 1.0 - ratio * ratio))), w
+
+    def posture_reference(self, q_d: np.ndarray, qd_d: np.ndarray,
+                          qdd_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q_0, qd_0, qdd_0) of the null-space term: the ``posture`` parameter at rest, else the joint desired values."""
+        if self._posture is None:
+            return q_d, qd_d, qdd_d
+        zero = np.zeros(self.n)
+        return self._posture, zero, zero
+
+    def null_projector(self, j_inv: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """N = I - J^+ J, the projector onto the null space of J (J N = 0 when J^+ is undamped).
+
+        ``j_inv`` is the (possibly damped) J^+ of :meth:`task_inverse`; near a singularity, where it is
+        damped, J N is no longer exactly 0 and the null-space term leaks into the task a little.
+        """
+        return np.eye(self.n) - j_inv @ j

@@ -131,14 +131,21 @@ def ideal_error_overlay(scenario: Scenario, result: SimResult, idx: np.ndarray) 
 
     Only the partitioned family (computed torque and its variants, whose
     parameters are :class:`~app.control.gains.ServoGains`) makes the closed
-    loop edd + Kv ed + Kp e = 0; other laws get None. Arrays, not rounded.
+    loop edd + Kv ed + Kp e = 0; other laws get None. So does a Cartesian
+    law on an arm whose task vector has not one entry per joint (the PUMA
+    560's tool point): its gains act on the task error (task_dim entries),
+    and the joint error is a null-space posture error. Arrays, not rounded.
     """
     from app.control import CONTROLLERS
+    from app.control.cartesian_base import CartesianController
 
-    params_cls = CONTROLLERS.get(scenario.controller.name).Params
+    law = CONTROLLERS.get(scenario.controller.name)
+    params_cls = law.Params
     if not issubclass(params_cls, ServoGains) or len(result.t) == 0:
         return None
     n = result.q.shape[1]
+    if issubclass(law, CartesianController) and getattr(scenario.model.build(), "task_dim", n) != n:
+        return None
     kp, kv = params_cls(**scenario.controller.params).servo_gains(n)
     t = result.t[idx] - result.t[0]
     e0, ed0 = result.q_d[0] - result.q[0], result.qd_d[0] - result.qd[0]  # row 0 of error, error_dot

@@ -33,6 +33,17 @@ itself. It carries its own link lengths (defaults: the three-link arm's
 trajectory is validated without the model; :func:`cartesian_trajectory_for`
 builds one with a model's own lengths, which is how a document should be made.
 
+An arm this module has no inverse kinematics for -- a redundant one, whose
+INVKIN has infinitely many solutions (the PUMA 560's tool point (x, y, z)
+with six joints), or any serial chain -- takes the path with a joint
+``posture`` instead: no trajectory conversion is made, the joint desired
+values are the posture held (zero velocity and acceleration), and the path
+is the model's task vector chi itself (its components those of the model's
+``tool_pose``: (x, y, z) for task ``"position"``). Only the Cartesian laws
+follow such a path (they read it, Fig. 10.14, and servo the posture in the
+null space); a joint-space law holds the posture. The path should start at
+the posture's tool point K(q_0) (:func:`posture_trajectory_for` builds it so).
+
 This module does not import :mod:`app.sim.trajectories` (which lists the
 ``"cartesian"`` type in its union and so imports this one); the trajectory
 class reproduces its interface: ``dim``, ``duration``, ``evaluate``,
@@ -54,7 +65,7 @@ from app.arms.two_link import TwoLinkArm
 __all__ = ["TimeScaling", "time_scaling", "CartesianPath", "CartesianLine", "CartesianCircle",
            "CartesianPathSpec", "CARTESIAN_PATHS", "parse_cartesian_path", "kinematic_arm",
            "inverse_kinematics_path", "convert_analytic", "convert_by_differences", "CartesianTrajectory",
-           "cartesian_trajectory_for"]
+           "cartesian_trajectory_for", "posture_trajectory_for"]
 
 _BIG = 1e6
 Finite = Annotated[float, Field(allow_inf_nan=False, ge=-_BIG, le=_BIG)]
@@ -141,7 +152,8 @@ class CartesianLine(CartesianPath):
 
     type: Literal["cartesian_line"] = "cartesian_line"
     start: tuple[Finite, ...] = Field(min_length=2, max_length=3,
-                                      description="start (x, y) [m] or (x, y, phi) [m, m, rad]")
+                                      description="start (x, y) [m] or (x, y, phi) [m, m, rad]; with a "
+                                                  "trajectory's 'posture', the model's chi, e.g. (x, y, z) [m]")
     end: tuple[Finite, ...] = Field(min_length=2, max_length=3, description="end point, same components as start")
     duration: float = Field(1.0, ge=1e-3, le=_BIG, allow_inf_nan=False, description="time to go from start to end [s]")
     time_scaling: TimeScaling = Field(
@@ -395,11 +407,23 @@ class CartesianTrajectory(_Frozen):
                                 "'central_difference' (non-causal, needs the path ahead)")
     step: float = Field(1e-3, ge=1e-6, le=1.0, allow_inf_nan=False,
                         description="difference step h for the numerical conversions [s]")
+    posture: Optional[tuple[Finite, ...]] = Field(
+        None, min_length=1, max_length=100,
+        description="for an arm without this module's inverse kinematics (a redundant one such as the PUMA "
+                    "560's tool point, any serial chain): its joint posture [rad or m], held as the joint desired "
+                    "values instead of a trajectory conversion (l1, l2, l3, elbow, conversion and step are then "
+                    "unused); the path is then the model's task vector chi and should start at the posture's "
+                    "tool point. Only the Cartesian laws follow the path; they servo this posture in the null "
+                    "space")
 
     _arm: Arm = PrivateAttr()
     _theta1: float = PrivateAttr()
+    _posture: Optional[np.ndarray] = PrivateAttr(None)
 
     def model_post_init(self, context: Any) -> None:
+        if self.posture is not None:   # no conversion: nothing to check without the model
+            self._posture = np.array(self.posture, dtype=float)
+            return
         self._arm = kinematic_arm(self.path.dim, self.l1, self.l2, self.l3)
         # Reachability is checked up front on a fine sampling of the path (the ends included).
         span = float(self.path.duration)
@@ -421,7 +445,12 @@ class CartesianTrajectory(_Frozen):
 
     @property
     def dim(self) -> int:
-        """Number of joints (= number of task components)."""
+        """Number of joints (= number of task components, or of the posture's entries)."""
+        return self.path.dim if self._posture is None else int(self._posture.size)
+
+    @property
+    def task_dim(self) -> int:
+        """Number of components of the path, chi."""
         return self.path.dim
 
     @property
@@ -429,7 +458,15 @@ class CartesianTrajectory(_Frozen):
         return None if self.path.time_scaling == "linear" else float(self.path.duration)
 
     def arm(self) -> Arm:
-        """The kinematic arm used for the conversion (unit masses: only its kinematics matter)."""
+        """The kinematic arm used for the conversion (unit masses: only its kinematics matter).
+
+        Raises
+        ------
+        InputError
+            With a ``posture``: no conversion is made, so there is no such arm.
+        """
+        if self._posture is not None:
+            raise InputError("a 'cartesian' trajectory with a posture makes no trajectory conversion (no arm)")
         return self._arm
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -444,6 +481,9 @@ class CartesianTrajectory(_Frozen):
     def evaluate_many(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Joint values at times ``t`` by the chosen conversion, arrays (len(t), dim)."""
         t = _times(t)
+        if self._posture is not None:
+            z = np.zeros((t.size, self._posture.size))
+            return z + self._posture, z, z.copy()
         if self.conversion == "analytic":
             return convert_analytic(self._arm, self.path, t, self.elbow, self._theta1)
         method = "backward" if self.conversion == "backward_difference" else "central"
@@ -473,3 +513,33 @@ def cartesian_trajectory_for(model: Arm, path: Any, *, elbow: str = "up", conver
         raise InputError(f"a {path.dim}-component Cartesian path needs the "
                          f"{'two' if path.dim == 2 else 'three'}-link arm, got {getattr(model, 'name', model)!r}")
     return CartesianTrajectory(path=path, elbow=elbow, conversion=conversion, step=step, **lengths)
+
+
+def posture_trajectory_for(model: Arm, posture: Any, path: dict[str, Any]) -> CartesianTrajectory:
+    """A ``"cartesian"`` trajectory with a ``posture`` whose path starts at the posture's tool point.
+
+    ``path`` is a path document without its start: a ``cartesian_line`` gets ``start`` = K(q_0) (and keeps
+    its ``end``), a ``cartesian_circle`` gets the ``center`` that puts its start point (at ``start_angle``)
+    there. ``model``'s task vector must have 2 or 3 components (a path's).
+
+    Raises
+    ------
+    InputError
+        If the posture does not fit the model, or its task vector has more than 3 components.
+    """
+    from app.arms.base import as_vector
+
+    q0 = as_vector(posture, model.n, "posture")
+    chi0 = [float(x) for x in model.tool_pose(q0)]
+    if not 2 <= len(chi0) <= 3:
+        raise InputError(f"a Cartesian path has 2 or 3 components, but {getattr(model, 'name', model)!r}'s "
+                         f"task vector has {len(chi0)}")
+    doc = dict(path)
+    if doc.get("type") == "cartesian_circle":
+        ang, r = float(doc.get("start_angle", 0.0)), float(doc["radius"])
+        doc["center"] = [chi0[0] - r * math.cos(ang), chi0[1] - r * math.sin(ang)]
+        if len(chi0) == 3:
+            doc["phi_start"] = chi0[2]
+    else:
+        doc["start"] = chi0
+    return CartesianTrajectory(path=parse_cartesian_path(doc), posture=tuple(float(x) for x in q0))

@@ -173,12 +173,18 @@ class Scenario(_Spec):
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":
-        n = MODELS.get(self.model.name)(self.model.params).n
+        plant = MODELS.get(self.model.name)(self.model.params)
+        n = plant.n
         ticks = tick_count(self)
         if ticks > MAX_TICKS:
             raise ValueError(tick_limit_message(ticks, MAX_TICKS))
         if self.trajectory.dim != n:
             raise ValueError(f"trajectory: has {self.trajectory.dim} joint(s) but model {self.model.name!r} has {n}")
+        if getattr(self.trajectory, "posture", None) is not None:  # a Cartesian path of the model's own chi
+            task_dim = int(getattr(plant, "task_dim", n))
+            if self.trajectory.task_dim != task_dim:
+                raise ValueError(f"trajectory.path: has {self.trajectory.task_dim} component(s) but the task "
+                                 f"vector chi of model {self.model.name!r} has {task_dim}")
         for name in ("q", "qd"):
             v = getattr(self.initial_state, name)
             if v is not None and len(v) != n:
