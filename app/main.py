@@ -91,10 +91,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     course = install_course(app, settings)
     lti = install_lti(app, course)
     install_pages(app)
-    # Compressed answers for clients that ask (every browser): plotly's bundle is 4.8 MB, 1.6 MB gzipped,
-    # which matters on a classroom's shared Wi-Fi; level 3 costs a 150 kB simulation response 3.5 ms
-    # (to 58 kB), level 6 would cost 9 ms for 54 kB.
-    app.add_middleware(GZipMiddleware, minimum_size=2048, compresslevel=3)
+    # Compressed answers for clients that ask (every browser): plotly's bundle is 4.7 MB, 1.7 MB gzipped,
+    # which matters on a classroom's shared Wi-Fi. Level 1 costs a 150 kB simulation response 1.5 ms (to
+    # 59 kB) and the PUMA's 305 kB one 2.8 ms (to 107 kB); level 3 took twice that for 3-5 % less.
+    app.add_middleware(GZipMiddleware, minimum_size=2048, compresslevel=1)
     app.add_middleware(BodyGuard, max_bytes=settings.max_request_bytes)
     app.add_middleware(SecurityHeaders, frame_ancestors=settings.frame_ancestors)
     app.add_middleware(_OneLineStartupRefusal, refusal=refusal)

@@ -97,7 +97,7 @@ def parts(out) -> None:
          lambda: [round_significant(a, 6) for a in series]),
         ("JSON encoding (orjson, from the arrays)", lambda: tasks.encode_response(body)),
         ("pickle + unpickle of the JSON (the process hop)", lambda: pickle.loads(pickle.dumps(raw))),
-        ("gzip, level 3 (the server's GZipMiddleware)", lambda: gzip.compress(raw, 3)),
+        ("gzip, level 1 (the server's GZipMiddleware)", lambda: gzip.compress(raw, 1)),
     ]
     out("| part (in one process) | best [ms] |")
     out("|---|---:|")
@@ -108,7 +108,7 @@ def parts(out) -> None:
         out(f"| (for comparison: MuJoCo's bare loop, bench/run.py (c)) | {_best(mj) * 1e3:.1f} |")
     out(f"| (for comparison: run, plain loop) | {_best(lambda: run_scenario(sc, engine='plain'), 1) * 1e3:.0f} |")
     out()
-    out(f"Answer: {len(raw) / 1024:.0f} KB of JSON, {len(gzip.compress(raw, 3)) / 1024:.0f} KB gzipped.")
+    out(f"Answer: {len(raw) / 1024:.0f} KB of JSON, {len(gzip.compress(raw, 1)) / 1024:.0f} KB gzipped.")
 
 
 def end_to_end(requests: int, workers: int, out) -> None:

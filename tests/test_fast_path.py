@@ -263,8 +263,8 @@ def test_chains_run_every_compiled_law_like_the_plain_loop():
     path = parse_trajectory({"type": "sinusoid", "offset": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
                              "amplitude": [0.6, 0.3, 0.3, 0.6, 0.3, 0.6], "frequency": 0.3})
     q0 = path.evaluate(0.0)[0] + 0.02
-    for name, params, estimate in (("computed_torque", {}, {"payload_mass": 0.0}), ("pid", {"kp": 400, "kv": 40}, {}),
-                                   ("pd_gravity", {}, {})):
+    for name, params, estimate in (("computed_torque", {}, {"payload_mass": 0.0}), ("computed_torque", {}, {}),
+                                   ("pid", {"kp": 400, "kv": 40}, {}), ("pd_gravity", {}, {})):
         ctl = get_controller(name, puma.with_params(**estimate), params, dt=1e-3)
         both(puma, ctl, path, q0, np.zeros(6), 0.05, 1000.0, relative=True)
 
@@ -287,6 +287,23 @@ def test_puma_560_conserves_energy_and_tracks_with_a_perfect_model():
     run = simulate_fast(puma, get_controller("computed_torque", puma.with_params(), {"kp": 100, "kv": 20}, dt=1e-3),
                         path, path.evaluate(0.0)[0], np.zeros(6), 5.0, 1000.0)
     assert run.ok and np.abs(run.error[-1]).max() < 1e-3
+
+
+@pytest.mark.parametrize("estimate", [{}, {"payload_mass": 0.5}], ids=["perfect model", "payload missing"])
+def test_a_chains_first_rk4_stage_reusing_the_laws_terms_changes_no_bit(estimate):
+    """With a perfect model and exact measurements, the compiled loop hands the law's M(q) and V + G to the
+    tick's first RK4 stage instead of evaluating them again. Zero sensor noise takes the path that evaluates
+    them afresh (noise_std given) on the same numbers: every sample must be equal to the last bit."""
+    puma = get_model("puma_560", {"payload_mass": 0.5})
+    path = parse_trajectory({"type": "sinusoid", "offset": [0.1, -0.6, 0.4, 0.2, 0.6, 0.3],
+                             "amplitude": [0.6, 0.3, 0.3, 0.6, 0.3, 0.6], "frequency": 0.3})
+    law = lambda: get_controller("computed_torque", puma.with_params(**estimate), {"kp": 100, "kv": 20}, dt=1e-3)
+    q0 = path.evaluate(0.0)[0] + 0.03
+    reused = simulate_fast(puma, law(), path, q0, np.full(6, 0.2), 1.0, 1000.0)
+    fresh = simulate_fast(puma, law(), path, q0, np.full(6, 0.2), 1.0, 1000.0, noise_std=(0.0, 0.0), seed=1)
+    assert reused.ok and fresh.ok
+    for name in ("q", "qd", "qdd", "tau"):
+        assert np.array_equal(getattr(reused, name), getattr(fresh, name)), name
 
 
 def test_run_scenario_engines_agree():

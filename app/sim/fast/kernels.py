@@ -625,14 +625,17 @@ def karnopp(M, S, c, qd, applied, sv, f, stuck, KI, KA, KV):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def acceleration(code, p, c, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, f, stuck, KI, KA, KV, W, out):
+def acceleration(code, p, c, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, f, stuck, KI, KA, KV, W, out,
+                 known=False):
     """qdd of the true plant with Karnopp friction (simulator._acceleration); returns an error code.
 
-    ``taud`` is tau + tau_d. On return ``applied`` holds tau + tau_d - V - G.
+    ``taud`` is tau + tau_d. On return ``applied`` holds tau + tau_d - V - G. ``known``: a chain's M, V + G
+    and S at (q, qd) are in M, V, S already (the control law just evaluated them with the plant's parameters).
     """
     n = q.shape[0]
     if code == 11:  # a serial chain: V + G in one pass (V holds it, G is left zero)
-        _chain_plant(p, q, qd, M, V, S)
+        if not known:
+            _chain_plant(p, q, qd, M, V, S)
         bad = 0
         for i in range(n):
             G[i] = 0.0
@@ -914,6 +917,15 @@ def run_loop(mcode, mp, mc, ecode, ep, ec, has_coulomb, ccode, K, fl, q0, qd0, t
     h = dt / substeps
     half = 0.5 * h
     h6 = h / 6.0
+    # Computed torque on a chain whose model is the plant's own (the same parameters) and sees the exact
+    # state: the M(q) and V + G it evaluates each tick are the plant's at that state, which the tick's
+    # first RK4 stage needs. That stage reuses them (the same function of the same numbers: same bits).
+    known = False
+    if mcode == 11 and ecode == 11 and ccode == 0 and not has_noise:
+        known = True
+        for j in range(CHAIN_HEAD + CHAIN_LINK * n):
+            if mp[j] != ep[j]:
+                known = False
     info[0] = 0
     info[1] = n_ticks
     for k in range(n_ticks + 1):
@@ -961,7 +973,7 @@ def run_loop(mcode, mp, mc, ecode, ep, ec, has_coulomb, ccode, K, fl, q0, qd0, t
         for i in range(n):
             kq[0, i] = qd[i]
         err = acceleration(mcode, mp, mc, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, f, stuck,
-                           KI, KA, KV, W, acc_)
+                           KI, KA, KV, W, acc_, known)
         if err:
             info[0] = 3; info[1] = k - 1; info[2] = err
             for i in range(n):
