@@ -15,7 +15,8 @@ lines in space, so the conversion is exact:
    and through the previous common normal's foot when they are parallel), a_i its length, alpha_i the
    twist about it, d_i and theta_i the offsets along and about Z_i. Frame n takes X_n = X_{n-1}.
 4. Frame 0 is the lab's base frame: +Y0 is the URDF's +z (up; gravity is -9.81 m/s^2 along it, the
-   URDF convention), its origin is the point of joint 1's axis nearest the URDF's base origin, and X0
+   URDF convention), its origin is the point of joint 1's axis nearest the origin of the link that
+   carries joint 1 (the arm's base link), and X0
    is horizontal, normal to joint 1's axis (the URDF's x when joint 1 is vertical), so a_0 = 0.
 5. Each body's mass, centre of mass and inertia (URDF ``<inertial>``, about its own origin and axes)
    are expressed in its DH frame; ``<dynamics damping friction>`` become viscous and Coulomb friction.
@@ -176,7 +177,8 @@ def _serial_path(robot: Any) -> tuple[str, dict[str, Any], dict[str, list[Any]],
         branches = [j for j in children[link] if j.type in _MOVING or moving_below(j.child, set())]
         if len(branches) > 1:
             raise InputError(f"urdf: not a serial chain: link {link!r} carries moving joints on "
-                             f"{len(branches)} branches ({', '.join(j.name for j in branches)})")
+                             f"{len(branches)} branches ({', '.join(j.name for j in branches)}); remove the "
+                             "extra branches (a gripper's fingers, say) or make their joints fixed")
         if not branches:
             break
         if branches[0].type in _MOVING:
@@ -273,21 +275,22 @@ def _common_normal(foot: np.ndarray, z: np.ndarray, p: np.ndarray, z_next: np.nd
     return foot.copy(), x_prev.copy(), 0.0
 
 
-def _base_frame(p1: np.ndarray, z1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Frame 0 (rotation with columns X0, Y0, Z0 in root axes, origin): +Y0 up, X0 normal to Z1, on axis 1."""
+def _base_frame(p1: np.ndarray, z1: np.ndarray, mount: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frame 0 (rotation with columns X0, Y0, Z0 in root axes, origin): +Y0 up, X0 normal to Z1, on axis 1
+    at the point nearest ``mount`` (the origin of the link that carries joint 1)."""
     up = np.array([0.0, 0.0, 1.0])
     across = np.cross(up, z1)
     x0 = _unit(across) if np.linalg.norm(across) > _EPS else np.array([1.0, 0.0, 0.0])
     R0 = np.column_stack([x0, up, np.cross(x0, up)])
-    origin = p1 - float(p1 @ z1) * z1                # the point of axis 1 nearest the root's origin
+    origin = p1 - float((p1 - mount) @ z1) * z1
     return R0, origin
 
 
-def _dh_frames(points: list[np.ndarray], axes: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray],
-                                                                           list[dict[str, float]]]:
+def _dh_frames(points: list[np.ndarray], axes: list[np.ndarray], mount: np.ndarray
+               ) -> tuple[list[np.ndarray], list[np.ndarray], list[dict[str, float]]]:
     """DH frames 0..n (rotations, origins in root axes) and each link's (alpha, a, d, theta) at q = 0."""
     n = len(axes)
-    R0, o0 = _base_frame(points[0], axes[0])
+    R0, o0 = _base_frame(points[0], axes[0], mount)
     rotations, origins = [R0], [o0]
     x_prev, z_prev, foot = R0[:, 0], R0[:, 2], o0
     dh: list[dict[str, float]] = []
@@ -343,7 +346,7 @@ def chain_from_urdf(text: str | bytes) -> UrdfArm:
             raise InputError(f"urdf: joint {joint.name!r} has a zero axis")
         points.append(T[:3, 3])
         axes.append(_unit(T[:3, :3] @ axis))
-    rotations, origins, dh = _dh_frames(points, axes)
+    rotations, origins, dh = _dh_frames(points, axes, frames[path[0].parent][:3, 3])
 
     moving = {j.name for j in path}
     bodies = [_body_links(j.child, children, moving) for j in path]
@@ -371,9 +374,11 @@ def chain_from_urdf(text: str | bytes) -> UrdfArm:
             problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
             raise InputError(f"urdf: the body of joint {joint.name!r} ({', '.join(bodies[i])}): {problems}") from None
 
-    # The tool point: the last link hung on the last body (a tool or flange frame) if any, else its origin.
+    # The tool point: of the links hung on the last body (flange, tool, TCP frames), the end link farthest
+    # from the last joint's DH origin; the moving link's own origin when nothing hangs on it.
     last = bodies[-1]
-    tool_link = last[-1]
+    ends = [name for name in last if not any(j.type == "fixed" for j in children[name])]
+    tool_link = max(ends, key=lambda name: float(np.linalg.norm(frames[name][:3, 3] - origins[-1])))
     tool_w = frames[tool_link][:3, 3]
     tool = rotations[-1].T @ (tool_w - origins[-1])
     notes.append(f"tool point: the origin of link {tool_link!r}")
