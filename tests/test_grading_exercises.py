@@ -628,3 +628,38 @@ def test_programming_exercise_payload_is_checked() -> None:
         assert not c.passed and c.points == 0.0
     heavy = report.checks[1].details["cases"][0]["max_error"]
     assert heavy > 50 * 2e-3, report.to_text()
+
+
+def _decrease_checks(report) -> list:
+    return [c for c in report.checks if c.type == "lyapunov_decrease"]
+
+
+@pytest.mark.parametrize("ex_id", ["exercise_10_11", "exercise_10_13", "exercise_10_14"])
+def test_the_decrease_check_draws_the_students_own_v_over_a_state_plane(ex_id: str) -> None:
+    """Issue 19: the visible vdot check carries the level sets of the submitted v over joint 1's plane (a slice
+    through the equilibrium), none of it rising for a correct proof; v is least, 0, at the equilibrium. The
+    hidden check computes none (its plot would be withheld anyway)."""
+    report = grade_file(ex_id, ROOT / "solutions" / f"{ex_id}.py")
+    visible = [c for c in _decrease_checks(report) if c.visibility == "visible"]
+    assert visible and all(c.plot is None for c in _decrease_checks(report) if c.visibility == "hidden")
+    plot = visible[0].plot
+    assert plot["kind"] == "plane" and plot["x_label"] == "theta1 [rad]" and plot["y_label"] == "thd1 [rad/s]"
+    z = [[v for v in row] for row in plot["z"]]
+    centre = len(plot["x"]) // 2
+    assert plot["x"][centre] == pytest.approx(0.0, abs=1e-12) and plot["y"][centre] == pytest.approx(0.0, abs=1e-12)
+    assert z[centre][centre] == pytest.approx(0.0, abs=1e-9)
+    assert min(min(row) for row in z) >= -1e-9 and plot["rising"] == {"x": [], "y": []}
+
+
+def test_a_v_that_rises_is_drawn_with_where_it_rises_on_the_plane_of_the_reported_state() -> None:
+    report = grade_file("exercise_10_13", SUBMISSIONS / "exercise_10_13" / "energy_v_of_example_10_6.py")
+    check = next(c for c in _decrease_checks(report) if c.visibility == "visible")
+    assert not check.passed
+    plot = check.plot
+    assert len(plot["rising"]["x"]) > 10
+    # the plane is that of the joint the reported state is most off in
+    import re
+    q = [float(v) for v in re.search(r"theta = \(([^)]*)\)", check.message).group(1).split(",")]
+    qd = [float(v) for v in re.search(r"thd = \(([^)]*)\)", check.message).group(1).split(",")]
+    joint = max(range(2), key=lambda j: abs(q[j]) / 2.5 + abs(qd[j]) / 3.0)
+    assert plot["x_label"] == f"theta{joint + 1} [rad]"

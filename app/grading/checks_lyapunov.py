@@ -433,16 +433,60 @@ def _run_decrease(check: LyapunovDecreaseCheck, ctx: "Context") -> CheckResult:
     worst_i = int(np.argmax(excess))
     box = ", ".join(f"|{k}| <= {w:g}" for k, w in zip(s.names, s.w))
     details = {"samples": check.samples, "largest_rate": float(rates.max())}
+    # The plane to draw: the joint the worst rising state is most off in (joint 1 when none rises).
+    d = np.abs((xs[worst_i] - s.x_star) / s.w)
+    joint = int(np.argmax(d[: s.n] + d[s.n:])) if bad else 0
+    plot = _plane(ctx, check, s, v0, floor, joint) if check.visibility != "hidden" else None
     if bad:
         x = xs[worst_i]
         return CheckResult(check.name, check.type, 0.0, check.points, False,
                            f"along the closed loop vdot = {rates[worst_i]:.4g} > 0 at {s.where(x)} (v = "
                            f"{_v(ctx, check.function, s, x):.4g} there): your v increases, so it is not a "
                            f"Lyapunov function for this loop ({bad} of {check.samples} sampled states in "
-                           f"{box})", check.visibility, details=details)
+                           f"{box})", check.visibility, plot, details=details)
     return CheckResult(check.name, check.type, check.points, check.points, True,
                        f"vdot <= 0 along the true closed loop at {check.samples} sampled states ({box}); largest "
-                       f"vdot = {rates.max():.3g}.", check.visibility, details=details)
+                       f"vdot = {rates.max():.3g}.", check.visibility, plot, details=details)
+
+
+#: Grid points per axis of the state plane on which a decrease check draws the student's v.
+PLANE_POINTS = 21
+
+
+def _plane(ctx: "Context", check: LyapunovDecreaseCheck, s: _Setup, v0: float, floor: float,
+           joint: int) -> dict[str, Any] | None:
+    """The student's own v over one joint's state plane (theta_j, thd_j; for several joints a slice through
+    the equilibrium, the other joints there and at rest) with the grid states where it rises along the true
+    closed loop (the rate as :func:`_rate` measures it): Section 10.6's picture -- a run crosses the level
+    sets of a Lyapunov function inwards -- drawn with the v handed in, so it shows nothing of the answer key.
+    None when the check's time is nearly spent or v fails on the grid (the check's verdict stands)."""
+    n, name = s.n, check.function
+    if ctx.left() < 2.0:
+        return None
+    xs = s.x_star[joint] + np.linspace(-s.w[joint], s.w[joint], PLANE_POINTS)
+    ys = s.x_star[n + joint] + np.linspace(-s.w[n + joint], s.w[n + joint], PLANE_POINTS)
+    z = np.empty((PLANE_POINTS, PLANE_POINTS))  # rows: thd_j, columns: theta_j
+    rising: dict[str, list[float]] = {"x": [], "y": []}
+    try:
+        for i, yv in enumerate(ys):
+            for k, xv in enumerate(xs):
+                x = s.x_star.copy()
+                x[joint], x[n + joint] = xv, yv
+                z[i, k] = _v(ctx, name, s, x)
+                rate, scale, _ = _rate(ctx, name, s, x, v0)
+                if rate > check.vdot_rtol * max(scale, floor):
+                    rising["x"].append(float(xv))
+                    rising["y"].append(float(yv))
+    except Exception:  # noqa: BLE001 -- a v that fails here has failed the check's own states already
+        return None
+    unit = "rad" if s.plant.angular else "m"
+    others = [f"{s.names[j]} = {s.x_star[j]:g}, {s.names[n + j]} = 0" for j in range(n) if j != joint]
+    where = f" ({'; '.join(others)})" if others else ""
+    return {"kind": "plane", "title": f"{check.name}: level sets of your v over {s.names[joint]}, "
+                                      f"{s.names[n + joint]}{where}; red: where it rises",
+            "x": xs.tolist(), "y": ys.tolist(), "z": [[float(v) if math.isfinite(v) else None for v in row] for row in z],
+            "x_label": f"{s.names[joint]} [{unit}]", "y_label": f"{s.names[n + joint]} [{unit}/s]",
+            "rising": rising, "equilibrium": [float(s.x_star[joint]), float(s.x_star[n + joint])]}
 
 
 _RUNS: dict[str, Any] = {}

@@ -16,8 +16,8 @@ class CheckResult:
 
     ``points`` may be partial (checks made of several cases give a share
     per passed case); ``passed`` is True only when every case passed.
-    ``plot`` is JSON-ready plot data (``{"t": [...], "series": {label: [...]}}``
-    or ``None``); ``details`` holds numbers for instructors (tolerances,
+    ``plot`` is JSON-ready plot data (``{"t": [...], "series": {label: [...]}}``, or a state plane
+    ``{"kind": "plane", "x", "y", "z", "rising", ...}`` of the Lyapunov checks) or ``None``; ``details`` holds numbers for instructors (tolerances,
     measured deviations, parameters), never shown for hidden checks.
     """
 

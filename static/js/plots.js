@@ -162,7 +162,9 @@ export function drawPhase(B, refs, names, unit) {
     ? "v = 1/2 M e_dot^2 + 1/2 kp e^2 + P(q) - P(q*) (the potential energy added: the law has no gravity model, so v is least, 0, where the arm rests, short of e = 0)"
     : "v = 1/2 M e_dot^2 + 1/2 kp e^2 (eq. 10.47)";
   if (note) note.textContent = plane ? `Grey: level sets of ${vText}; the run crosses them inwards.`
-    : (r.lyapunov ? "Level sets of v are drawn for one-joint plants." : "");
+    : (r.lyapunov ? "Level sets of v are drawn for one-joint plants: with several joints v depends on every joint's " +
+      "state, and a run's projection onto one joint's plane need not cross a slice of them inwards; the plot of v(t) " +
+      "shows the decrease." : "");
 }
 
 /** The plots that share the time axis (the linked cursor is drawn on each). */

@@ -21,6 +21,7 @@ function lineOf(check) {
  * solid, the first other kind (expected response, reference law) dashed, a further one dotted. The
  * figure grows with the legend, so a legend of many entries never covers the curves. */
 export function plotFigure(plot) {
+  if (plot.kind === "plane") return planeFigure(plot);
   const kinds = [];
   let k = 0;
   const traces = Object.entries(plot.series || {}).map(([name, y]) => {
@@ -40,6 +41,29 @@ export function plotFigure(plot) {
     xaxis: { title: { text: plot.x_label || "t [s]", standoff: 4 }, zeroline: false },
     yaxis: { title: { text: plot.y_label || "" } },
     legend: { orientation: "h", y: -0.26, yanchor: "top", font: { size: 11 } },
+    font: { family: "system-ui, sans-serif", size: 12, color: "#1d2430" }, paper_bgcolor: "#fff", plot_bgcolor: "#fbfcfd" };
+  return { traces, layout };
+}
+
+/** A state plane of the Lyapunov checks {kind: "plane", x, y, z (rows: y), rising: {x, y}, equilibrium}: the level
+ * sets of the student's v, the states where it rises along the true closed loop as red crosses. */
+function planeFigure(plot) {
+  const traces = [{ type: "contour", x: plot.x, y: plot.y, z: plot.z, name: "level sets of your v", ncontours: 16,
+    contours: { coloring: "lines", showlabels: true, labelfont: { size: 9, color: "#5b6675" } }, line: { width: 1.2 },
+    colorscale: [[0, "#9fb3c8"], [1, "#2f4b6e"]], showscale: false, hoverinfo: "x+y+z", showlegend: true }];
+  const rising = plot.rising || { x: [] };
+  if (rising.x.length) {
+    traces.push({ type: "scatter", mode: "markers", x: rising.x, y: rising.y, name: "v rises here (v̇ > 0)",
+      marker: { symbol: "x", size: 7, color: "#c0392b" } });
+  }
+  if (plot.equilibrium) {
+    traces.push({ type: "scatter", mode: "markers", x: [plot.equilibrium[0]], y: [plot.equilibrium[1]], name: "equilibrium",
+      marker: { symbol: "circle", size: 8, color: "#1d2430" } });
+  }
+  const layout = { margin: { l: 62, r: 10, t: 16, b: 76 }, height: 340,
+    xaxis: { title: { text: plot.x_label || "", standoff: 4 }, zeroline: false },
+    yaxis: { title: { text: plot.y_label || "" }, zeroline: false },
+    legend: { orientation: "h", y: -0.2, yanchor: "top", font: { size: 11 } },
     font: { family: "system-ui, sans-serif", size: 12, color: "#1d2430" }, paper_bgcolor: "#fff", plot_bgcolor: "#fbfcfd" };
   return { traces, layout };
 }
@@ -85,7 +109,7 @@ export function reportView(report, opts = {}) {
       item.append(el("p", { class: "err-note" }, `The error is on line ${line} of your code. `,
         opts.onLine ? el("button", { type: "button", class: "small", onclick: () => opts.onLine(line) }, `Show line ${line}`) : null));
     }
-    if (c.plot && c.plot.series && Object.keys(c.plot.series).length) {
+    if (c.plot && (c.plot.kind === "plane" ? c.plot.z : c.plot.series && Object.keys(c.plot.series).length)) {
       const id = `plot-${Math.random().toString(36).slice(2)}-${i}`;
       const title = c.plot.title || `${c.name}: your response and the expected one`;
       item.append(el("figure", { class: "check-plot" }, el("div", { id, class: "gd", role: "img", "aria-label": `plot: ${title}` }),

@@ -135,6 +135,27 @@ def test_anonymous_submit_asks_for_sign_in(page, server):
     assert not page.console_errors, page.console_errors
 
 
+def test_a_lyapunov_exercise_draws_the_level_sets_of_the_students_own_v(page, server, artifacts):
+    """Issue 19: on a "prove stable" exercise the decrease check draws the level sets of the v handed in over a
+    joint's state plane (a slice through the equilibrium for the two-link arm) with red crosses where it rises
+    along the true closed loop: the energy of Example 10.6, wrong for Exercise 10.13, rises at many states."""
+    _open_exercise(page, server, "exercise_10_13")
+    page.fill("#code", (REPO / "tests" / "submissions" / "exercise_10_13" / "energy_v_of_example_10_6.py").read_text())
+    _grade(page, "#run-checks")
+    check = page.locator("#report .check", has_text="vdot <= 0")
+    assert check.count() == 1 and "failed" in check.get_attribute("class")
+    wait_js(page, "[...document.querySelectorAll('#report .check-plot .gd')].some(g => g.data && "
+                  "g.data.some(t => t.type === 'contour'))", timeout=30_000)
+    kinds = page.evaluate("[...document.querySelectorAll('#report .check-plot .gd')].flatMap(g => (g.data || [])"
+                          ".map(t => t.name))")
+    assert "level sets of your v" in kinds and "v rises here (v̇ > 0)" in kinds, kinds
+    assert "level sets of your v over theta" in check.inner_text()
+    check.scroll_into_view_if_needed()
+    check.screenshot(path=str(artifacts / "exercise-10-13-level-sets-1280.png"))
+    page.evaluate("localStorage.removeItem('lab.code.exercise_10_13')")
+    assert not page.console_errors, page.console_errors
+
+
 def test_student_submits_reference_solution_full_marks(page, server, students, artifacts):
     _sign_in(page, server, "s101", students["s101"], f"/exercises/{EXERCISE}")
     page.wait_for_selector("body[data-ready='1']")
