@@ -246,6 +246,10 @@ def _joint(name: str, parent: str, child: str, kind: str = "revolute", extra: st
             '<child link="b"/><origin xyz="nan 0 0"/></joint>'), "not finite"),
     ('<?xml version="1.0"?><!DOCTYPE r [<!ENTITY x SYSTEM "file:///etc/passwd">]><robot name="&x;"/>',
      "DOCTYPE and ENTITY"),
+    (_robot(_GOOD_LINK.format("a") + '<link name="b"/>' + _joint("j1", "a", "b")),
+     "mass matrix is singular: joint 'j1' can move without moving any mass"),
+    (_robot(_GOOD_LINK.format("a") + '<link name="b"/>' + _GOOD_LINK.format("c") + _joint("j1", "a", "b")
+            + _joint("j2", "b", "c")), "joints 'j1', 'j2' can move"),
     (_robot("".join(_GOOD_LINK.format(f"l{i}") for i in range(14))
             + "".join(_joint(f"j{i}", f"l{i}", f"l{i + 1}") for i in range(13))), "at most 12"),
 ])

@@ -310,6 +310,25 @@ def _dh_frames(points: list[np.ndarray], axes: list[np.ndarray], mount: np.ndarr
     return rotations, origins, dh
 
 
+def _check_moves_mass(params: SerialChainParams, names: list[str]) -> None:
+    """Refuse an arm whose M(q) is singular wherever it is tried: some joint motion moves no mass or
+    inertia (a massless link at the end, two massless links turning about one axis), so qdd is undefined."""
+    from app.dynamics.serial_chain import SerialChain
+
+    chain = SerialChain(params)
+    worst = None
+    for q in (np.zeros(chain.n), np.full(chain.n, 0.7), np.linspace(-1.1, 0.9, chain.n)):
+        m = chain.mass_matrix(q)
+        values, vectors = np.linalg.eigh(m)
+        if values[0] > 1e-12 * max(1e-300, float(values[-1])):
+            return
+        worst = vectors[:, 0]
+    joints = [names[i] for i in np.flatnonzero(np.abs(worst) > 0.1)]
+    raise InputError(f"urdf: the mass matrix is singular: joint{'s' if len(joints) > 1 else ''} "
+                     f"{', '.join(repr(j) for j in joints)} can move without moving any mass or inertia; give "
+                     "the links they move an <inertial>")
+
+
 def _tidy(x: float) -> float:
     """Round-off below 1e-12 to zero (a twist of exactly 0 keeps a planar chain planar)."""
     return 0.0 if abs(x) < 1e-12 else x
@@ -391,6 +410,7 @@ def chain_from_urdf(text: str | bytes) -> UrdfArm:
         notes.append("joint limits are listed but not enforced by the simulation")
     params = SerialChainParams(links=link_params, gravity=(0.0, -_URDF_GRAVITY, 0.0),
                                tool=tuple(_tidy(float(x)) for x in tool), task="position")
+    _check_moves_mass(params, [j.name for j in path])
     base = np.eye(4)
     base[:3, :3], base[:3, 3] = rotations[0], origins[0]
     return UrdfArm(name=robot.name, params=params, joint_names=[j.name for j in path],
