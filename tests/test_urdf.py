@@ -250,6 +250,10 @@ def _joint(name: str, parent: str, child: str, kind: str = "revolute", extra: st
      "mass matrix is singular: joint 'j1' can move without moving any mass"),
     (_robot(_GOOD_LINK.format("a") + '<link name="b"/>' + _GOOD_LINK.format("c") + _joint("j1", "a", "b")
             + _joint("j2", "b", "c")), "joints 'j1', 'j2' can move"),
+    ('<robot name="r" xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:property name="l" value="0.3"/>'
+     '<link name="a"/><joint name="j" type="revolute"><origin xyz="0 0 ${l}"/></joint></robot>', "xacro file"),
+    ('<robot name="r" xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:include filename="arm.xacro"/></robot>',
+     "expand it to plain URDF first"),
     (_robot("".join(_GOOD_LINK.format(f"l{i}") for i in range(14))
             + "".join(_joint(f"j{i}", f"l{i}", f"l{i + 1}") for i in range(13))), "at most 12"),
 ])

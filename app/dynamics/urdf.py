@@ -103,6 +103,10 @@ def _parse(text: str | bytes) -> Any:
         root = etree.fromstring(data, parser=parser)
     except etree.XMLSyntaxError as exc:
         raise InputError(f"urdf: not well-formed XML: {exc}") from None
+    if b"${" in data or root.find("{http://www.ros.org/wiki/xacro}macro") is not None \
+            or root.find("{http://www.ros.org/wiki/xacro}include") is not None:
+        raise InputError("urdf: this is a xacro file (it has ${...} expressions, xacro:macro or xacro:include); "
+                         "expand it to plain URDF first: xacro arm.urdf.xacro > arm.urdf")
     if root.tag != "robot":
         raise InputError(f"urdf: the root element must be <robot>, got <{root.tag}>")
     if not root.get("name"):
