@@ -308,19 +308,49 @@ def client(tmp_path_factory):
         yield c
 
 
-def test_puma_preset_tracks_the_tool_line_through_the_api(client):
-    """POST /api/simulations with the preset "puma_560_cartesian": 5 s at 1 kHz, exact model. The tool
+#: The PUMA's tool point (0.1 m out along Z6) on a 0.24 m straight line in 4 s, from its place at the posture
+#: (start = K(posture) to 1e-6 m) 0.1 m back, 0.1 m down and 0.2 m sideways; the posture held in the null space.
+TOOL_LINE = {"model": {"name": "puma_560", "params": {"tool": [0.0, 0.0, 0.1]}},
+             "controller": {"name": "cartesian_decoupling", "params": {"k_cl": 100}},
+             "trajectory": {"type": "cartesian", "posture": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
+                            "path": {"type": "cartesian_line", "start": [0.289383, 0.756353, -0.1501],
+                                     "end": [0.189, 0.656, 0.05], "duration": 4.0}},
+             "duration": 5.0, "servo_rate": 1000}
+
+
+def _warm(client) -> None:
+    warmer = getattr(client.app.state.services, "warmer", None)
+    if warmer is not None:  # the compiled plant once the warm-up has loaded it, else the plain loop
+        wait_until(lambda: warmer.state != "warming", timeout=900, what="the fast-path warm-up")
+
+
+def test_the_puma_preset_servos_the_tool_on_the_image_of_its_joint_path(client):
+    """The playground's preset "puma_560_cartesian" (a joint-space reference, which the forms can show): the
+    tool follows K(q_d) (task error < 1e-3 m at the end, the issue's criterion) and the joints stay near the
+    path, which is also the posture the null space holds."""
+    _warm(client)
+    preset = client.get("/api/presets").json()["puma_560_cartesian"]
+    assert preset["title"] == "PUMA 560: Cartesian control of the tool point"
+    doc = preset["scenario"]
+    assert doc["trajectory"]["type"] == "sinusoid"
+    r = client.post("/api/simulations", json=doc)
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["status"] == "ok", body["message"]
+    assert body["ideal_error"] is None
+    assert np.abs(np.array(body["signals"]["task_error"][-1])).max() < 1e-3
+    assert np.abs(np.array(body["error"][-1])).max() < 1e-2
+
+
+def test_puma_tool_line_tracks_through_the_api(client):
+    """POST /api/simulations with the tool line above: 5 s at 1 kHz, exact model. The tool
     ends on the line's end (< 1e-3 m, the issue's criterion; measured 3e-7 m) and stays on the line all the
     way (< 1e-4 m: it starts on it, K(posture) to 1e-6 m, and the sampling effect of the motion is ~1e-5 m);
     the posture error is bounded: its null-space part stays < 0.05 rad (measured 0.026; the range part is
     the joint motion the line needs, ~1 rad at joint 1). No joint-space ideal-error overlay: the law's
     gains act on the task error."""
-    warmer = getattr(client.app.state.services, "warmer", None)
-    if warmer is not None:  # the compiled plant once the warm-up has loaded it, else the plain loop
-        wait_until(lambda: warmer.state != "warming", timeout=900, what="the fast-path warm-up")
-    preset = client.get("/api/presets").json()["puma_560_cartesian"]
-    assert preset["title"] == "PUMA 560: Cartesian control of the tool point"
-    doc = preset["scenario"]
+    _warm(client)
+    doc = TOOL_LINE
     arm = get_model(doc["model"]["name"], doc["model"]["params"])
     posture = np.array(doc["trajectory"]["posture"])
     path = doc["trajectory"]["path"]

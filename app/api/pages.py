@@ -191,11 +191,14 @@ def _presets() -> dict[str, dict[str, Any]]:
             "controller": {"name": "pid", "params": {"kp": 400, "kv": 40, "ki": 0}},
             "trajectory": _PUMA_PATH, "duration": 5.0, "servo_rate": 1000}},
         # Six joints for the three coordinates of the tool point: Cartesian decoupling with J^+ and a
-        # null-space servo holding the other three motions at the starting posture (app.control.cartesian_base)
+        # null-space servo holding the other three motions on the joint path (app.control.cartesian_base).
+        # As for the two-link arm, a joint-space reference (the forms have no Cartesian path editor): the tool
+        # is servoed on its image K(q_d) in Cartesian space; a straight tool line with a held posture is
+        # the "cartesian" trajectory of the API (tests/test_cartesian_redundant.py).
         "puma_560_cartesian": {"title": "PUMA 560: Cartesian control of the tool point", "scenario": {
             "model": {"name": "puma_560", "params": {"tool": _PUMA_TOOL}},
             "controller": {"name": "cartesian_decoupling", "params": {"k_cl": 100}},
-            "trajectory": _PUMA_TOOL_LINE, "duration": 5.0, "servo_rate": 1000}},
+            "trajectory": _PUMA_PATH, "duration": 5.0, "servo_rate": 1000}},
     }
 
 
@@ -204,11 +207,6 @@ _PUMA_PATH = {"type": "sinusoid", "offset": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
               "amplitude": [0.6, 0.3, 0.3, 0.6, 0.3, 0.6], "frequency": 0.3}
 #: A tool point 0.1 m out along Z6 (a gripper's), so that the wrist joints move it too.
 _PUMA_TOOL = [0.0, 0.0, 0.1]
-#: The tool point on a 0.24 m straight line in 4 s, from its place at the posture (the offsets of _PUMA_PATH:
-#: start = K(posture) to 1e-6 m) 0.1 m back, 0.1 m down and 0.2 m sideways; the posture is held in the null space.
-_PUMA_TOOL_LINE = {"type": "cartesian", "posture": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
-                   "path": {"type": "cartesian_line", "start": [0.289383, 0.756353, -0.1501],
-                            "end": [0.189, 0.656, 0.05], "duration": 4.0}}
 
 
 @router.get("/api/presets", tags=["pages"], summary="Ready-made scenarios for the playground")

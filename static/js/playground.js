@@ -499,8 +499,9 @@ async function run(ev) {
     status.className = ok ? "status" : "status error";
     status.textContent = ok ? `Simulated in ${simulated.toFixed(1)} s; loading the 3-D animation…` : `Run ${response.status}: ${response.message}`;
     await loadAnimation(doc, response);
-    // cheap: the compiled loop ran it, or it came back quickly
-    const cheap = ["fast", "hybrid"].includes(response.engine) || simulated <= LIVE_AUTO_S;
+    // cheap: it came back quickly (a hybrid run, the compiled plant around a Python law, may not: the PUMA's
+    // Cartesian law takes seconds), or the compiled loop ran it all
+    const cheap = response.engine === "fast" || simulated <= LIVE_AUTO_S;
     const live = ok && cheap && !state.liveOffByUser && !$("live").checked;
     if (live) $("live").checked = true;
     if (ok) {

@@ -338,6 +338,21 @@ def test_exercise_10_15_phase_portrait_has_v_with_the_potential_energy(page, ser
     page.screenshot(path=str(artifacts / "playground-phase-exercise-10-15-1280.png"), full_page=True)
 
 
+def test_every_preset_loads_into_the_forms(page, server):
+    """Each preset of the dropdown (and of the chapter map's playground links) can be shown by the forms: choosing
+    it fills them with its plant and law, with no error box (a preset the forms cannot show was once listed)."""
+    _open_playground(page, f"{server}/playground")
+    names = page.eval_on_selector_all("#preset option", "os => os.map(o => o.value).filter(Boolean)")
+    presets = page.evaluate("window.lab.presets")
+    assert len(names) == len(presets) > 10
+    for name in names:
+        page.select_option("#preset", name)
+        assert page.is_hidden("#form-error"), (name, page.inner_text("#form-error"))
+        assert page.input_value("#model-name") == presets[name]["scenario"]["model"]["name"], name
+        assert page.input_value("#controller-name") == presets[name]["scenario"]["controller"]["name"], name
+    assert not page.console_errors, page.console_errors
+
+
 def test_the_puma_560_preset_runs_and_shows_six_joints(page, server, artifacts):
     """Issue 21: the PUMA 560 (six joints, a 3-D arm) from its preset: computed torque with the payload missing
     from the model; the run ends ok, every plot has six joints and the 3-D view shows the arm."""
