@@ -200,10 +200,11 @@ def test_a_pool_worker_killed_mid_batch_is_replaced_and_its_item_graded_again(tm
 class Server:
     """``python -m app`` on a SQLite data folder (inside ``prefix``, e.g. bwrap, if given), its output in a file."""
 
-    def __init__(self, data: Path, log: Path, prefix: list[str] | None = None, pass_fds: tuple[int, ...] = ()):
+    def __init__(self, data: Path, log: Path, prefix: list[str] | None = None, pass_fds: tuple[int, ...] = (),
+                 lease_s: float = LEASE_S):
         self.url, self.log = f"http://127.0.0.1:{free_port()}", log
         env = clean_env(LAB_DATA_DIR=str(data), LAB_DATABASE_URL=f"sqlite:///{data}/lab.db", LAB_WORKERS="2",
-                        LAB_LEASE_S=str(LEASE_S), LAB_INSTRUCTOR_TOKEN=TOKEN)
+                        LAB_LEASE_S=str(lease_s), LAB_INSTRUCTOR_TOKEN=TOKEN)
         with log.open("w") as out:
             self.proc = subprocess.Popen([*(prefix or []), sys.executable, "-m", "app", "--port",
                                           self.url.rsplit(":", 1)[1]], cwd=ROOT, env=env, stdout=out,
@@ -313,7 +314,10 @@ def test_the_server_killed_mid_batch_resumes_it_when_started_again(tmp_path, exp
     assert sum(s == GRADED for s in left.values()) < N, left
     running = [i for i, s in left.items() if s == "running"]
 
-    second = Server(data, tmp_path / "second.log").wait_ready()
+    # The dead server's 3 s leases run out on their own; the new server's are long, so that on a loaded runner
+    # (its warm-up compiling beside two gradings) a late renewal cannot expire a lease it holds and count an
+    # extra claim -- the attempts below are what the resume alone gives.
+    second = Server(data, tmp_path / "second.log", lease_s=15.0).wait_ready()
     try:
         final = second.wait_batch_ended(job_id)
         _check_recorded_once(second, final)
