@@ -273,8 +273,17 @@ def test_a_description_too_large_is_refused_before_it_is_parsed():
 def client(tmp_path_factory):
     from test_api_support import client_for, settings_for
 
-    with client_for(settings_for(tmp_path_factory.mktemp("urdf"))) as c:
+    # a 5 s six-joint run: milliseconds compiled, about a minute on the plain loop (before the warm-up is done)
+    with client_for(settings_for(tmp_path_factory.mktemp("urdf"), run_time_limit_s=600)) as c:
         yield c
+
+
+def _warm(client) -> None:
+    from test_api_support import wait_until
+
+    warmer = getattr(client.app.state.services, "warmer", None)
+    if warmer is not None:  # the compiled loop once the server's warm-up has loaded it
+        wait_until(lambda: warmer.state != "warming", timeout=900, what="the fast-path warm-up")
 
 
 def test_an_uploaded_puma_urdf_tracks_under_computed_torque_through_the_api(client):
@@ -290,11 +299,12 @@ def test_an_uploaded_puma_urdf_tracks_under_computed_torque_through_the_api(clie
                 "trajectory": {"type": "sinusoid", "offset": [0.0, -0.6, 0.4, 0.0, 0.6, 0.0],
                                "amplitude": [0.6, 0.3, 0.3, 0.6, 0.3, 0.6], "frequency": 0.3},
                 "duration": 5.0, "servo_rate": 1000}
+    _warm(client)
     r = client.post("/api/simulations", json=scenario)
     assert r.status_code == 200, r.text
     run = r.json()
     assert run["status"] == "ok", run["message"]
-    assert run["model"]["n"] == 6
+    assert run["engine"] == "fast" and run["model"]["n"] == 6
     assert np.max(np.abs(np.array(run["error"][-1]))) < 1e-3
     assert run["frames"], "the 3-D view gets frames of the chain"
 

@@ -92,7 +92,7 @@ class CartesianDecoupling(CartesianController):
 
     name = "cartesian_decoupling"
     description = ("Cartesian decoupling (Fig. 10.14, eqs. 10.53-10.54): tau = J^T (Mx F' + Vx + Gx), "
-                   "F' = chidd_d + Kv E_x_dot + Kp E_x; redundant arms: J^+ and a null-space posture servo")
+                   "F' = chidd_d + Kv E_x_dot + Kp E_x; redundant arms: J^+, null-space posture")
     Params = CartesianDecouplingParams
     redundancy_unsupported = None
 
@@ -164,8 +164,8 @@ class DualRateCartesianDecoupling(CartesianDecoupling):
     """
 
     name = "dual_rate_cartesian_decoupling"
-    description = ("Dual-rate Cartesian decoupling (Fig. 10.15): Mx, Bx, Cx, Gx updated at model_rate, "
-                   "kinematics and servo at 1/dt; redundant arms: J^+ and a null-space posture servo")
+    description = ("Dual-rate Cartesian decoupling (Fig. 10.15): Mx, Bx, Cx, Gx at model_rate, kinematics "
+                   "and servo at 1/dt; redundant arms: J^+, null-space posture")
     Params = DualRateCartesianParams
     redundancy_unsupported = None
 
