@@ -310,7 +310,8 @@ class SerialChain(Arm):
         """:meth:`joint_positions` of each row of q, (k, n) -> (k, points, 3): the frames of eq. 3.6
         composed over all rows at once (``joint_positions`` is this on one row, so both agree bit for bit)."""
         k = len(q)
-        R = np.broadcast_to(_EYE3, (k, 3, 3))
+        # the columns X, Y, Z of ^0_i R, each (k, 3); ^{i-1}_i R of eq. 3.6 mixes them column by column
+        x, y, z = (np.broadcast_to(e, (k, 3)) for e in _EYE3)
         origin = np.zeros((k, 3))
         points = [origin]
         first = 2 if self._frame1_at_base else 1
@@ -319,17 +320,16 @@ class SerialChain(Arm):
                 theta, d = q[:, i] + self._theta0[i], np.full(k, self._d0[i])
             else:
                 theta, d = np.full(k, self._theta0[i]), q[:, i] + self._d0[i]
-            ct, st, ca, sa = np.cos(theta), np.sin(theta), self._ca[i], self._sa[i]
-            Ri = np.zeros((k, 3, 3))
-            Ri[:, 0, 0], Ri[:, 0, 1] = ct, -st
-            Ri[:, 1, 0], Ri[:, 1, 1], Ri[:, 1, 2] = st * ca, ct * ca, -sa
-            Ri[:, 2, 0], Ri[:, 2, 1], Ri[:, 2, 2] = st * sa, ct * sa, ca
-            Pi = np.stack([np.full(k, self._a[i]), -sa * d, ca * d], axis=1)
-            origin = origin + np.einsum("kab,kb->ka", R, Pi)
-            R = np.einsum("kab,kbc->kac", R, Ri)
+            ct, st = np.cos(theta)[:, None], np.sin(theta)[:, None]
+            ca, sa = self._ca[i], self._sa[i]
+            # origin_i = origin_{i-1} + R_{i-1} (a, -sa d, ca d)
+            origin = origin + (self._a[i] * x + (-sa * d)[:, None] * y + (ca * d)[:, None] * z)
+            y_rot = ca * y + sa * z                      # R_{i-1} (0, ca, sa)
+            x, y, z = ct * x + st * y_rot, ct * y_rot - st * x, ca * z - sa * y
             if i + 1 >= first:
                 points.append(origin)
-        points.append(origin + np.einsum("kab,b->ka", R, self._tool))
+        t = self._tool
+        points.append(origin + (t[0] * x + t[1] * y + t[2] * z))
         return np.stack(points, axis=1)
 
     def link_lengths(self) -> list[float]:

@@ -203,7 +203,7 @@ CHAIN_HEAD = 4
 CHAIN_LINK = 20
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
 def _chain_geometry(p, q, n, sR, sP):
     """^{i-1}_i R (row-major, 9 values) and ^{i-1}P_i of eq. 3.6 for i = 1..n, into p's scratch."""
     for k in range(n):
@@ -221,14 +221,14 @@ def _chain_geometry(p, q, n, sR, sP):
         p[o] = p[b + 1]; p[o + 1] = -sa * d; p[o + 2] = ca * d
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
 def _rotate(p, r, x, y, z):
     """R (x, y, z) for the row-major rotation at p[r:r + 9]."""
     return (p[r] * x + p[r + 1] * y + p[r + 2] * z, p[r + 3] * x + p[r + 4] * y + p[r + 5] * z,
             p[r + 6] * x + p[r + 7] * y + p[r + 8] * z)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
 def _chain_inward(p, n, sR, sP, sF, sT):
     """The inward iterations, i = n .. 1 (eqs. 6.51-6.53), from the links' F, N at p[sF + 6 (i - 1)]; beyond
     link n, f = n = 0. The joint forces go to p[sT:sT + n]."""
@@ -258,7 +258,7 @@ def _chain_inward(p, n, sR, sP, sF, sT):
         ox, oy, oz = p[o], p[o + 1], p[o + 2]
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
 def _chain_rnea(p, n, sR, sP, sW, qd, use_qd, g0, g1, g2, sT):
     """Joint forces without friction at qdd = 0 by eqs. 6.45-6.53 on the geometry in p (SerialChain._rnea,
     same order): V(q, qd) with use_qd and no gravity, G(q) without qd and the base accelerated by (g0, g1, g2).
@@ -338,7 +338,7 @@ def _chain_offsets(n):
     return sR, sP, sW, sT
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
 def _chain_crba(p, n, sR, sP, sC, M):
     """M(q) by the composite-rigid-body algorithm, on the geometry in p (what Newton-Euler with qd = 0 and
     qdd = e_j gives column by column, in about a third of the operations).
@@ -419,7 +419,7 @@ def _chain_crba(p, n, sR, sP, sC, M):
             M[j - 1, i - 1] = x
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
 def _chain_terms(p, q, qd, M, V, G, S):
     """M (the composite-rigid-body algorithm), V, G (Newton-Euler, eqs. 6.45-6.53) and the viscous S of a
     serial chain."""
@@ -436,7 +436,7 @@ def _chain_terms(p, q, qd, M, V, G, S):
         S[i] = p[CHAIN_HEAD + CHAIN_LINK * i + 19] * qd[i]
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
 def _chain_plant(p, q, qd, M, B, S):
     """What the plant's acceleration needs: M, the bias B = V + G in one Newton-Euler pass (qd and gravity
     together, qdd = 0) instead of two, and S."""
@@ -490,7 +490,7 @@ def lu_solve(A, b, out, W):
         out[i] = acc / W[i, i]
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
 def solve_mass(M, rhs, out, W):
     """M^-1 rhs with the checks of Model.solve_mass; returns ERR_SINGULAR or 0."""
     n = rhs.shape[0]
