@@ -207,13 +207,13 @@ def _world_frames(root: str, children: dict[str, list[Any]]) -> dict[str, np.nda
     return frames
 
 
-def _body_links(start: str, children: dict[str, list[Any]], stop: set[str]) -> list[str]:
+def _body_links(start: str, children: dict[str, list[Any]]) -> list[str]:
     """``start`` and every link hung below it by fixed joints only (a rigid body)."""
     out, stack = [], [start]
     while stack:
         name = stack.pop()
         out.append(name)
-        stack.extend(j.child for j in reversed(children[name]) if j.type == "fixed" and j.name not in stop)
+        stack.extend(j.child for j in reversed(children[name]) if j.type == "fixed")
     return out
 
 
@@ -371,8 +371,7 @@ def chain_from_urdf(text: str | bytes) -> UrdfArm:
         axes.append(_unit(T[:3, :3] @ axis))
     rotations, origins, dh = _dh_frames(points, axes, frames[path[0].parent][:3, 3])
 
-    moving = {j.name for j in path}
-    bodies = [_body_links(j.child, children, moving) for j in path]
+    bodies = [_body_links(j.child, children) for j in path]
     notes: list[str] = []
     fixed_links = [name for body in bodies for name in body[1:] if links[name].inertial is not None]
     if fixed_links:
