@@ -354,3 +354,22 @@ def test_what_ros_urdfs_carry_besides_the_arm_is_ignored_and_the_tool_is_the_far
         assert np.isclose(chain.gravity([q])[0], 2 * 9.81 * 0.3 * math.sin(q), rtol=1e-12, atol=1e-12)
         assert np.isclose(chain.mass_matrix([q])[0, 0], 0.06 + 2 * 0.3 ** 2, rtol=1e-12)
     assert chain.smooth_friction([0.0], [2.0])[0] == pytest.approx(0.4) and chain.coulomb_level()[0] == 0.05
+
+
+def test_the_urdf_may_come_as_a_file_upload_or_as_the_body_itself(client):
+    """As a script or a form would send it: multipart field ``file`` (curl -F file=@arm.urdf), or the XML as the
+    body; the same answer as the JSON form. Other bodies get a 422 naming what was expected."""
+    text = urdf_of_chain(_mixed_chain(), seed=2)
+    want = client.post("/api/models/urdf", json={"urdf": text}).json()
+    r = client.post("/api/models/urdf", files={"file": ("arm.urdf", text.encode(), "application/xml")})
+    assert r.status_code == 200, r.text
+    assert r.json() == want
+    r = client.post("/api/models/urdf", content=text.encode(), headers={"content-type": "application/xml"})
+    assert r.status_code == 200, r.text
+    assert r.json() == want
+    r = client.post("/api/models/urdf", files={"other": ("arm.urdf", text.encode(), "application/xml")})
+    assert r.status_code == 422 and r.json()["message"].startswith("body.file: expected the URDF as a file")
+    r = client.post("/api/models/urdf", content=b"\xff\xfe<robot", headers={"content-type": "application/xml"})
+    assert r.status_code == 422 and "UTF-8" in r.json()["message"]
+    r = client.post("/api/models/urdf", content=b"{not json", headers={"content-type": "application/json"})
+    assert r.status_code == 422 and r.json()["message"].startswith("body")

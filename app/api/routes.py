@@ -5,10 +5,12 @@ from __future__ import annotations
 from typing import Any, Literal, Optional
 
 from fastapi import APIRouter, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import PlainTextResponse
+from pydantic import ValidationError
 
 from app.api import catalog
-from app.api.errors import ApiError
+from app.api.errors import ApiError, clean_msg
 from app.api.schemas import (ControllerItem, ErrorResponse, Health, JobResults, JobStatus, ModelItem,
                              SimulationRequest, SimulationResponse, SweepAccepted, TrajectoryItem, UrdfImport,
                              UrdfModel)
@@ -55,14 +57,53 @@ def list_models() -> list[dict[str, Any]]:
     return catalog.models()
 
 
+#: POST /api/models/urdf takes the URDF as JSON, as a multipart file upload or as the raw XML body.
+_URDF_BODY = {"requestBody": {"required": True, "content": {
+    "application/json": {"schema": UrdfImport.model_json_schema()},
+    "multipart/form-data": {"schema": {"type": "object", "required": ["file"],
+                                       "properties": {"file": {"type": "string", "format": "binary"}}}},
+    "application/xml": {"schema": {"type": "string", "description": "the URDF document itself"}}}}}
+
+
+async def _urdf_text(request: Request) -> str:
+    """The URDF of a request: ``{"urdf": ...}`` (JSON), a multipart ``file`` field, or the body itself."""
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype == "application/json":
+        try:
+            return UrdfImport.model_validate_json(await request.body()).urdf
+        except ValidationError as exc:
+            raise ApiError(422, [(("body", *e["loc"]), clean_msg(e["msg"])) for e in exc.errors()]) from None
+    if ctype == "multipart/form-data":
+        try:
+            form = await request.form()
+        except Exception:  # noqa: BLE001 -- starlette's 400 for a body that is not multipart as it says
+            raise ApiError(422, [(("body", "file"), "the body is not valid multipart/form-data")]) from None
+        try:
+            upload = form.get("file")
+            if upload is None or isinstance(upload, str):
+                raise ApiError(422, [(("body", "file"), "expected the URDF as a file in the multipart field 'file'")])
+            data = await upload.read()
+        finally:
+            await form.close()
+    else:
+        data = await request.body()
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise ApiError(422, [(("body", "urdf"), "a URDF must be UTF-8 text (XML)")]) from None
+
+
 @router.post("/models/urdf", response_model=UrdfModel, tags=["catalog"], responses=_422,
-             summary="Read a URDF as a serial chain")
-def import_urdf(body: UrdfImport) -> dict[str, Any]:
+             summary="Read a URDF as a serial chain", openapi_extra=_URDF_BODY)
+async def import_urdf(request: Request) -> dict[str, Any]:
     """Read the URDF of a serial arm (revolute, continuous, prismatic and fixed joints) into the
     parameters of a ``serial_chain``, with the same joint-space dynamics; put ``model`` into any
-    scenario. A URDF that is not XML, not a tree or not serial is a 422 that says why."""
+    scenario. The URDF comes as JSON ``{"urdf": "<robot ...>"}``, as a multipart file ``file`` or
+    as the body itself (``application/xml``). One that is not XML, not a tree or not serial is a 422
+    that says why."""
+    text = await _urdf_text(request)
     try:
-        arm = chain_from_urdf(body.urdf)
+        arm = await run_in_threadpool(chain_from_urdf, text)
     except InputError as exc:
         raise ApiError(422, [(("body", "urdf"), str(exc).removeprefix("urdf: "))]) from None
     return {"name": arm.name, "n": len(arm.joint_names),
