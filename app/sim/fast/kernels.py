@@ -350,7 +350,7 @@ def _chain_crba(p, n, sR, sP, sC, M):
     """
     cm = 0.0
     hx = hy = hz = 0.0
-    j00 = j01 = j02 = j10 = j11 = j12 = j20 = j21 = j22 = 0.0
+    j00 = j01 = j02 = j11 = j12 = j22 = 0.0
     for k in range(n, 0, -1):
         if k < n:  # the composite of links k+1..n into frame k: h' = R h + m P, J' = R J R^T moved to frame k's origin
             r = sR + 9 * k
@@ -361,24 +361,21 @@ def _chain_crba(p, n, sR, sP, sC, M):
             ux = r0 * hx + r1 * hy + r2 * hz
             uy = r3 * hx + r4 * hy + r5 * hz
             uz = r6 * hx + r7 * hy + r8 * hz
-            # A = R J, then R J R^T
-            a00 = r0 * j00 + r1 * j10 + r2 * j20; a01 = r0 * j01 + r1 * j11 + r2 * j21; a02 = r0 * j02 + r1 * j12 + r2 * j22
-            a10 = r3 * j00 + r4 * j10 + r5 * j20; a11 = r3 * j01 + r4 * j11 + r5 * j21; a12 = r3 * j02 + r4 * j12 + r5 * j22
-            a20 = r6 * j00 + r7 * j10 + r8 * j20; a21 = r6 * j01 + r7 * j11 + r8 * j21; a22 = r6 * j02 + r7 * j12 + r8 * j22
+            # A = R J, then the upper triangle of R J R^T (J is symmetric: six entries carry it)
+            a00 = r0 * j00 + r1 * j01 + r2 * j02; a01 = r0 * j01 + r1 * j11 + r2 * j12; a02 = r0 * j02 + r1 * j12 + r2 * j22
+            a10 = r3 * j00 + r4 * j01 + r5 * j02; a11 = r3 * j01 + r4 * j11 + r5 * j12; a12 = r3 * j02 + r4 * j12 + r5 * j22
+            a20 = r6 * j00 + r7 * j01 + r8 * j02; a21 = r6 * j01 + r7 * j11 + r8 * j12; a22 = r6 * j02 + r7 * j12 + r8 * j22
             b00 = a00 * r0 + a01 * r1 + a02 * r2; b01 = a00 * r3 + a01 * r4 + a02 * r5; b02 = a00 * r6 + a01 * r7 + a02 * r8
-            b10 = a10 * r0 + a11 * r1 + a12 * r2; b11 = a10 * r3 + a11 * r4 + a12 * r5; b12 = a10 * r6 + a11 * r7 + a12 * r8
-            b20 = a20 * r0 + a21 * r1 + a22 * r2; b21 = a20 * r3 + a21 * r4 + a22 * r5; b22 = a20 * r6 + a21 * r7 + a22 * r8
+            b11 = a10 * r3 + a11 * r4 + a12 * r5; b12 = a10 * r6 + a11 * r7 + a12 * r8
+            b22 = a20 * r6 + a21 * r7 + a22 * r8
             # parallel axes: J_new = J + (2 u.P + m |P|^2) 1 - (u P^T + P u^T) - m P P^T
             dg = 2.0 * (ux * px + uy * py + uz * pz) + cm * (px * px + py * py + pz * pz)
             j00 = b00 + dg - 2.0 * ux * px - cm * px * px
             j11 = b11 + dg - 2.0 * uy * py - cm * py * py
             j22 = b22 + dg - 2.0 * uz * pz - cm * pz * pz
             j01 = b01 - (ux * py + px * uy) - cm * px * py
-            j10 = b10 - (uy * px + py * ux) - cm * py * px
             j02 = b02 - (ux * pz + px * uz) - cm * px * pz
-            j20 = b20 - (uz * px + pz * ux) - cm * pz * px
             j12 = b12 - (uy * pz + py * uz) - cm * py * pz
-            j21 = b21 - (uz * py + pz * uy) - cm * pz * py
             hx, hy, hz = ux + cm * px, uy + cm * py, uz + cm * pz
         # link k itself: mass m at c, inertia I about its centre of mass: J = I + m (|c|^2 1 - c c^T), h = m c
         b = CHAIN_HEAD + CHAIN_LINK * (k - 1)
@@ -387,8 +384,8 @@ def _chain_crba(p, n, sR, sP, sC, M):
         I = b + 10
         cc = cx * cx + cy * cy + cz * cz
         j00 += p[I] + m * (cc - cx * cx); j01 += p[I + 1] - m * cx * cy; j02 += p[I + 2] - m * cx * cz
-        j10 += p[I + 3] - m * cy * cx; j11 += p[I + 4] + m * (cc - cy * cy); j12 += p[I + 5] - m * cy * cz
-        j20 += p[I + 6] - m * cz * cx; j21 += p[I + 7] - m * cz * cy; j22 += p[I + 8] + m * (cc - cz * cz)
+        j11 += p[I + 4] + m * (cc - cy * cy); j12 += p[I + 5] - m * cy * cz
+        j22 += p[I + 8] + m * (cc - cz * cz)   # the packed inertia is symmetric (SerialChain._setup)
         hx += m * cx; hy += m * cy; hz += m * cz
         cm += m
         c = sC + 13 * (k - 1)
@@ -491,6 +488,40 @@ def lu_solve(A, b, out, W):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
+def _ldl_solve(M, rhs, out, W):
+    """M^-1 rhs for a symmetric M (n >= 2) by LDL^T; ERR_SINGULAR unless M is positive definite.
+
+    M is positive definite iff every pivot d_j > 0 (the test np.linalg.cholesky makes, without its
+    square roots), and the factors solve M x = rhs directly."""
+    n = rhs.shape[0]
+    for j in range(n):
+        d = M[j, j]
+        for k in range(j):
+            d -= W[j, k] * W[j, k] * W[k, k]
+        if not (d > 0.0):
+            return ERR_SINGULAR
+        W[j, j] = d
+        for i in range(j + 1, n):
+            acc = M[i, j]
+            for k in range(j):
+                acc -= W[i, k] * W[j, k] * W[k, k]
+            W[i, j] = acc / d
+    for i in range(n):  # L y = rhs
+        acc = rhs[i]
+        for k in range(i):
+            acc -= W[i, k] * out[k]
+        out[i] = acc
+    for i in range(n):
+        out[i] = out[i] / W[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y / d
+        acc = out[i]
+        for k in range(i + 1, n):
+            acc -= W[k, i] * out[k]
+        out[i] = acc
+    return 0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False, fastmath={"contract"})
 def solve_mass(M, rhs, out, W):
     """M^-1 rhs with the checks of Model.solve_mass; returns ERR_SINGULAR or 0."""
     n = rhs.shape[0]
@@ -509,33 +540,7 @@ def solve_mass(M, rhs, out, W):
             if M[i, j] != M[j, i]:
                 symmetric = False
     if symmetric:
-        # LDL^T: M is positive definite iff every pivot d_j > 0 (the test np.linalg.cholesky
-        # makes, without its square roots), and the factors solve M x = rhs directly.
-        for j in range(n):
-            d = M[j, j]
-            for k in range(j):
-                d -= W[j, k] * W[j, k] * W[k, k]
-            if not (d > 0.0):
-                return ERR_SINGULAR
-            W[j, j] = d
-            for i in range(j + 1, n):
-                acc = M[i, j]
-                for k in range(j):
-                    acc -= W[i, k] * W[j, k] * W[k, k]
-                W[i, j] = acc / d
-        for i in range(n):  # L y = rhs
-            acc = rhs[i]
-            for k in range(i):
-                acc -= W[i, k] * out[k]
-            out[i] = acc
-        for i in range(n):
-            out[i] = out[i] / W[i, i]
-        for i in range(n - 1, -1, -1):  # L^T x = y / d
-            acc = out[i]
-            for k in range(i + 1, n):
-                acc -= W[k, i] * out[k]
-            out[i] = acc
-        return 0
+        return _ldl_solve(M, rhs, out, W)
     # Cholesky of the symmetric part: the positive-definiteness test of np.linalg.cholesky.
     for j in range(n):
         for i in range(j, n):
@@ -653,6 +658,8 @@ def acceleration(code, p, c, has_coulomb, q, qd, taud, sv, M, V, G, S, applied, 
         return ERR_DOMAIN
     for i in range(n):
         f[i] = applied[i] - f[i]
+    if code == 11 and n > 1:  # _chain_crba writes M[i, j] and M[j, i] from one number: no symmetry test
+        return _ldl_solve(M, f, out, W)
     return solve_mass(M, f, out, W)
 
 
