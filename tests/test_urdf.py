@@ -160,8 +160,9 @@ def test_the_three_link_arm_from_a_urdf_equals_the_closed_form():
     closed = ThreeLinkArm(dict(g=9.81))
     chain = three_link_chain(dict(g=9.81))
     arm = chain_from_urdf(urdf_of_chain(chain, seed=3))
-    back = SerialChain({**arm.params.model_dump(), "task": "planar_pose"})
+    back = SerialChain(arm.params)
     assert back.params.is_planar()                   # all twists came back exactly 0: a planar chain
+    assert back.task == "planar_pose"                # (x, y, phi), the programming exercise's task
     rng = np.random.default_rng(4)
     for q, qd, qdd in _random_states(3, rng):
         assert np.allclose(back.mass_matrix(q), closed.mass_matrix(q), rtol=0, atol=1e-10)
@@ -200,7 +201,7 @@ def test_frame_0_is_up_with_gravity_down_and_on_joint_1s_axis():
     assert arm.params.gravity == (0.0, -9.81, 0.0)
     assert np.allclose(arm.base[:3, 1], (0.0, 0.0, 1.0))      # +Y0 is the URDF's up
     assert arm.params.links[0].a == 0.0
-    assert arm.params.task == "position"
+    assert SerialChain(arm.params).task == "position"   # a spatial arm: the tool point's (x, y, z)
     assert any("tool0" in note for note in arm.notes)
 
 
@@ -373,3 +374,20 @@ def test_the_urdf_may_come_as_a_file_upload_or_as_the_body_itself(client):
     assert r.status_code == 422 and "UTF-8" in r.json()["message"]
     r = client.post("/api/models/urdf", content=b"{not json", headers={"content-type": "application/json"})
     assert r.status_code == 422 and r.json()["message"].startswith("body")
+
+
+def test_a_planar_arm_from_a_urdf_takes_the_books_cartesian_laws():
+    """A planar URDF arm gets the book's task (x, y, phi), so Cartesian decoupling (Fig. 10.14) runs on it with a
+    square Jacobian and tracks as on the closed-form arm (final task error below 1e-4 with a perfect model)."""
+    from app.sim.scenario import Scenario, run_scenario
+
+    arm = chain_from_urdf(urdf_of_chain(three_link_chain(dict(g=9.81)), seed=9))
+    doc = {"model": {"name": "serial_chain", "params": arm.params.model_dump(mode="json")},
+           "controller": {"name": "cartesian_decoupling", "params": {"k_cl": 100}},
+           "trajectory": {"type": "sinusoid", "offset": [0.3, 1.0, -0.6], "amplitude": [0.3, 0.2, 0.2],
+                          "frequency": 0.5},
+           "duration": 2.0, "servo_rate": 1000}
+    result = run_scenario(Scenario.model_validate(doc))
+    assert result.status == "ok", result.message
+    assert result.signals["task_error"].shape[1] == 3
+    assert np.abs(result.signals["task_error"][-1]).max() < 1e-4

@@ -121,7 +121,8 @@ class UrdfModel(BaseModel):
     name: str = Field(description="the robot's name in the URDF")
     n: int = Field(description="number of moving joints")
     model: dict[str, Any] = Field(description='the scenario\'s model: {"name": "serial_chain", "params": ...} '
-                                              "(modified DH, Craig eq. 3.6; task 'position', the tool point's x, y, z)")
+                                              "(modified DH, Craig eq. 3.6; the task: the tool point's x, y, z, or for a "
+                                              "planar arm x, y (and phi) as for the book's arms)")
     joint_names: list[str] = Field(description="the URDF's moving joints, base to tool (joint i is entry i-1)")
     link_names: list[list[str]] = Field(description="for each chain link, the URDF links that make it up")
     base: list[list[float]] = Field(description="frame 0 in the URDF root link's frame (4 x 4): +Y0 is the "

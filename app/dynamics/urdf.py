@@ -59,8 +59,9 @@ class UrdfArm:
     name
         The robot's name in the URDF.
     params
-        :class:`SerialChainParams` of the chain (task ``"position"``: chi is the tool point's x, y, z
-        in frame 0).
+        :class:`SerialChainParams` of the chain. Its task is left to the chain: the tool point's
+        (x, y, z) in frame 0, or for a planar arm (every axis horizontal and parallel: the book's
+        vertical plane, x-y with y up) its (x, y) or (x, y, phi), as for the book's arms.
     joint_names
         The URDF names of the moving joints, base to tool (joint i of the chain is ``joint_names[i-1]``).
     link_names
@@ -412,7 +413,7 @@ def chain_from_urdf(text: str | bytes) -> UrdfArm:
     if any(v is not None for lim in limits for v in lim.values()):
         notes.append("joint limits are listed but not enforced by the simulation")
     params = SerialChainParams(links=link_params, gravity=(0.0, -_URDF_GRAVITY, 0.0),
-                               tool=tuple(_tidy(float(x)) for x in tool), task="position")
+                               tool=tuple(_tidy(float(x)) for x in tool), task=None)
     _check_moves_mass(params, [j.name for j in path])
     base = np.eye(4)
     base[:3, :3], base[:3, 3] = rotations[0], origins[0]
