@@ -391,3 +391,62 @@ def test_a_planar_arm_from_a_urdf_takes_the_books_cartesian_laws():
     assert result.status == "ok", result.message
     assert result.signals["task_error"].shape[1] == 3
     assert np.abs(result.signals["task_error"][-1]).max() < 1e-4
+
+
+_SHAPES_URDF = """<robot name="shapes">
+  <material name="steel"><color rgba="0.6 0.6 0.65 1"/></material>
+  <link name="base_link">
+    <visual><origin xyz="0 0 0.05"/><geometry><cylinder radius="0.08" length="0.1"/></geometry>
+      <material name="steel"/></visual>
+    <visual><geometry><mesh filename="package://arm/base.stl"/></geometry></visual></link>
+  <link name="upper"><inertial><origin xyz="0.15 0 0"/><mass value="1"/><inertia ixx="0.001" iyy="0.01" izz="0.01"/></inertial>
+    <visual><origin xyz="0.15 0 0" rpy="0.2 -0.4 0.9"/><geometry><box size="0.3 0.04 0.05"/></geometry>
+      <material name="blue"><color rgba="0.1 0.3 0.8 0.9"/></material></visual></link>
+  <link name="fore"><inertial><origin xyz="0.1 0 0"/><mass value="0.5"/><inertia ixx="0.001" iyy="0.004" izz="0.004"/></inertial>
+    <visual><origin xyz="0.1 0 0" rpy="0 1.5707963267948966 0"/><geometry><cylinder radius="0.02" length="0.2"/></geometry></visual></link>
+  <link name="tip"><visual><geometry><sphere radius="0.03"/></geometry></visual></link>
+  <joint name="yaw" type="revolute"><parent link="base_link"/><child link="upper"/><origin xyz="0 0 0.1"/><axis xyz="0 0 1"/></joint>
+  <joint name="pitch" type="revolute"><parent link="upper"/><child link="fore"/><origin xyz="0.3 0 0" rpy="0.3 0 0"/><axis xyz="0 1 0"/></joint>
+  <joint name="tip_joint" type="fixed"><parent link="fore"/><child link="tip"/><origin xyz="0.2 0 0"/></joint>
+</robot>"""
+
+
+def test_the_urdfs_boxes_cylinders_and_spheres_move_with_their_links_in_the_3d_view():
+    """Each primitive visual becomes a VisualShape of its body's DH frame (the base's: frame 0); drawn by the 3-D
+    view it sits where yourdfpy's forward kinematics puts it, at every configuration; meshes are counted in a note."""
+    import io
+
+    import yourdfpy
+
+    from app.viz.scene import Drawing, _matrix, drawing_for, scene_commands
+
+    arm = chain_from_urdf(_SHAPES_URDF)
+    shapes = arm.params.visuals
+    assert [(v.link, v.shape) for v in shapes] == [(0, "cylinder"), (1, "box"), (2, "cylinder"), (2, "sphere")]
+    assert shapes[0].color == (0.6, 0.6, 0.65, 1.0) and shapes[1].color == (0.1, 0.3, 0.8, 0.9)
+    assert any("1 mesh visual is not drawn" in n for n in arm.notes)
+    chain = SerialChain(arm.params)
+    drawing = drawing_for(chain)
+    urdf = yourdfpy.URDF.load(io.BytesIO(_SHAPES_URDF.encode()), load_meshes=False)
+    owners = ["base_link", "upper", "fore", "tip"]
+    visual_origins = [urdf.link_map[name].visuals[0].origin for name in owners]
+    visual_origins = [np.eye(4) if T is None else T for T in visual_origins]
+    rng = np.random.default_rng(3)
+    for q in [np.zeros(2)] + [rng.uniform(-2, 2, 2) for _ in range(4)]:
+        urdf.update_cfg(dict(zip(arm.joint_names, q)))
+        bodies = drawing.bodies(q)
+        for k, (name, origin) in enumerate(zip(owners, visual_origins)):
+            expected = urdf.get_transform(name, "base_link") @ origin
+            pose = bodies[f"shape{k}"]
+            got = arm.base @ _matrix(pose.position, pose.quaternion)
+            assert np.allclose(got, expected, atol=1e-9), (k, q)
+    kinds = {c["object"]["geometries"][0]["type"] for c in scene_commands(chain) if c.get("type") == "set_object"
+             and "/shape" in c["path"]}
+    assert kinds == {"BoxGeometry", "CylinderGeometry", "SphereGeometry"}
+
+
+def test_a_visual_shape_must_have_a_size_and_a_frame():
+    with pytest.raises(ValueError, match="size: a box needs 3 positive"):
+        SerialChain({"links": [{"mass": 1.0}], "visuals": [{"link": 1, "shape": "box", "size": [0.1, 0.0, 0.1]}]})
+    with pytest.raises(ValueError, match=r"visuals\[0\].link: 2 names no frame"):
+        SerialChain({"links": [{"mass": 1.0}], "visuals": [{"link": 2, "shape": "sphere", "size": [0.1, 0.0, 0.0]}]})

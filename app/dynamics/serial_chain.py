@@ -37,6 +37,7 @@ from app.arms.base import Arm, InputError, ModelParams, as_vector
 __all__ = [
     "MAX_LINKS",
     "LinkParams",
+    "VisualShape",
     "SerialChainParams",
     "SerialChain",
     "planar_chain",
@@ -108,6 +109,41 @@ class LinkParams(BaseModel):
         return v
 
 
+class VisualShape(BaseModel):
+    """A shape drawn with a link in the 3-D view (a URDF's box, cylinder or sphere visual); no dynamics."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    link: int = Field(ge=0, le=MAX_LINKS, description="the frame it moves with: 0 = the base (frame 0), i = link i")
+    shape: Literal["box", "cylinder", "sphere"] = Field(description="what is drawn")
+    size: Vec3 = Field(description="box: its extents along x, y, z; cylinder: (radius, length along z, unused); "
+                                   "sphere: (radius, unused, unused) [m], each > 0 where used")
+    xyz: Vec3 = Field((0.0, 0.0, 0.0), description="the shape's centre in the link's frame [m]")
+    rpy: Vec3 = Field((0.0, 0.0, 0.0), description="its orientation in the link's frame: URDF roll, pitch, yaw [rad]")
+    color: Optional[tuple[float, float, float, float]] = Field(None, description="RGBA, each in [0, 1]; None: the "
+                                                                                 "view's link colour")
+
+    @model_validator(mode="after")
+    def _positive_size(self) -> "VisualShape":
+        used = {"box": 3, "cylinder": 2, "sphere": 1}[self.shape]
+        if any(not x > 0 for x in self.size[:used]):
+            raise ValueError(f"size: a {self.shape} needs {used} positive number(s) first, got {list(self.size)}")
+        if self.color is not None and any(not 0 <= c <= 1 for c in self.color):
+            raise ValueError(f"color: RGBA values must be in [0, 1], got {list(self.color)}")
+        return self
+
+    def transform(self) -> np.ndarray:
+        """The shape's 4 x 4 placement in its link's frame (URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll))."""
+        r, p, y = self.rpy
+        cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+        T = np.eye(4)
+        T[:3, :3] = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]]
+        T[:3, 3] = self.xyz
+        return T
+
+
 def _two_link_links() -> list[LinkParams]:
     # The default chain: Craig's Sec. 6.7 arm, point masses at the distal link ends.
     return [LinkParams(mass=2.0, com=(0.5, 0.0, 0.0)), LinkParams(a=0.5, mass=1.0, com=(0.5, 0.0, 0.0))]
@@ -141,6 +177,16 @@ class SerialChainParams(ModelParams):
         if isinstance(data, Mapping) and "links" not in data and "tool" not in data:
             data = {**data, "tool": (0.5, 0.0, 0.0)}
         return data
+
+    visuals: list[VisualShape] = Field(default_factory=list, max_length=500, description=(
+        "shapes drawn with the links in the 3-D view (a URDF's visuals); the links themselves are always drawn"))
+
+    @model_validator(mode="after")
+    def _visuals_on_links(self) -> "SerialChainParams":
+        for k, v in enumerate(self.visuals):
+            if v.link > len(self.links):
+                raise ValueError(f"visuals[{k}].link: {v.link} names no frame; the chain has frames 0..{len(self.links)}")
+        return self
 
     @model_validator(mode="after")
     def _task_fits_chain(self) -> "SerialChainParams":

@@ -20,6 +20,9 @@ lines in space, so the conversion is exact:
    is horizontal, normal to joint 1's axis (the URDF's x when joint 1 is vertical), so a_0 = 0.
 5. Each body's mass, centre of mass and inertia (URDF ``<inertial>``, about its own origin and axes)
    are expressed in its DH frame; ``<dynamics damping friction>`` become viscous and Coulomb friction.
+6. Box, cylinder and sphere ``<visual>``s become the chain's ``visuals``, placed in their body's DH
+   frame (the base's in frame 0), with their colours, for the 3-D view; meshes are counted in a note
+   (a URDF upload carries no mesh files).
 
 The joint-space dynamics (M, V, G of eq. 10.12) do not depend on where the frames sit, so the chain
 has exactly the URDF arm's dynamics; only Cartesian positions are reported in frame 0.
@@ -36,7 +39,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from app.arms.base import InputError
-from app.dynamics.serial_chain import MAX_LINKS, LinkParams, SerialChainParams
+from app.dynamics.serial_chain import MAX_LINKS, LinkParams, SerialChainParams, VisualShape
 
 __all__ = ["MAX_URDF_BYTES", "UrdfArm", "chain_from_urdf"]
 
@@ -59,9 +62,10 @@ class UrdfArm:
     name
         The robot's name in the URDF.
     params
-        :class:`SerialChainParams` of the chain. Its task is left to the chain: the tool point's
-        (x, y, z) in frame 0, or for a planar arm (every axis horizontal and parallel: the book's
-        vertical plane, x-y with y up) its (x, y) or (x, y, phi), as for the book's arms.
+        :class:`SerialChainParams` of the chain. Its task is the one the chain picks by itself, written
+        out: the tool point's (x, y, z) in frame 0, or for a planar arm (every axis horizontal and
+        parallel: the book's vertical plane, x-y with y up) its (x, y) or (x, y, phi), as for the book's
+        arms.
     joint_names
         The URDF names of the moving joints, base to tool (joint i of the chain is ``joint_names[i-1]``).
     link_names
@@ -315,8 +319,8 @@ def _dh_frames(points: list[np.ndarray], axes: list[np.ndarray], mount: np.ndarr
     return rotations, origins, dh
 
 
-def _check_moves_mass(params: SerialChainParams, names: list[str]) -> None:
-    """Refuse an arm whose M(q) is singular wherever it is tried: some joint motion moves no mass or
+def _check_moves_mass(params: SerialChainParams, names: list[str]) -> Any:
+    """The chain, unless its M(q) is singular wherever it is tried: some joint motion moves no mass or
     inertia (a massless link at the end, two massless links turning about one axis), so qdd is undefined."""
     from app.dynamics.serial_chain import SerialChain
 
@@ -326,12 +330,34 @@ def _check_moves_mass(params: SerialChainParams, names: list[str]) -> None:
         m = chain.mass_matrix(q)
         values, vectors = np.linalg.eigh(m)
         if values[0] > 1e-12 * max(1e-300, float(values[-1])):
-            return
+            return chain
         worst = vectors[:, 0]
     joints = [names[i] for i in np.flatnonzero(np.abs(worst) > 0.1)]
     raise InputError(f"urdf: the mass matrix is singular: joint{'s' if len(joints) > 1 else ''} "
                      f"{', '.join(repr(j) for j in joints)} can move without moving any mass or inertia; give "
                      "the links they move an <inertial>")
+
+
+def _shape(geometry: Any) -> tuple[str, tuple[float, float, float]] | None:
+    """A URDF geometry as :class:`VisualShape`'s (shape, size), None for a mesh (or nothing)."""
+    if geometry is None:
+        return None
+    if geometry.box is not None:
+        x, y, z = (float(v) for v in _finite(geometry.box.size, "box size", (3,)))
+        return "box", (x, y, z)
+    if geometry.cylinder is not None:
+        return "cylinder", (float(geometry.cylinder.radius), float(geometry.cylinder.length), 0.0)
+    if geometry.sphere is not None:
+        return "sphere", (float(geometry.sphere.radius), 0.0, 0.0)
+    return None
+
+
+def _rpy(R: np.ndarray) -> tuple[float, float, float]:
+    """URDF's fixed-axis roll, pitch, yaw of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    pitch = math.asin(max(-1.0, min(1.0, -float(R[2, 0]))))
+    if abs(abs(R[2, 0]) - 1.0) < 1e-12:   # pitch = +-90 deg: only roll - yaw (or roll + yaw) is defined
+        return math.atan2(-float(R[1, 2]), float(R[1, 1])), pitch, 0.0
+    return math.atan2(float(R[2, 1]), float(R[2, 2])), pitch, math.atan2(float(R[1, 0]), float(R[0, 0]))
 
 
 def _tidy(x: float) -> float:
@@ -405,16 +431,40 @@ def chain_from_urdf(text: str | bytes) -> UrdfArm:
     tool_w = frames[tool_link][:3, 3]
     tool = rotations[-1].T @ (tool_w - origins[-1])
     notes.append(f"tool point: the origin of link {tool_link!r}")
-    if any(link.visuals for link in robot.links):
-        notes.append("visuals are drawn as the chain's links (meshes and shapes of the URDF are not loaded)")
+    # The visuals: boxes, cylinders and spheres move with their body's DH frame (the base's: frame 0).
+    visuals, meshes = [], 0
+    owners = [(0, _body_links(root, children))] + [(i + 1, body) for i, body in enumerate(bodies)]
+    colors = {m.name: m.color for m in robot.materials if m.name and m.color is not None}
+    for i, names in owners:
+        F_inv = np.linalg.inv(np.block([[rotations[i], origins[i][:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+        for name in names:
+            for vis in links[name].visuals:
+                shape = _shape(vis.geometry)
+                if shape is None:
+                    meshes += vis.geometry is not None and vis.geometry.mesh is not None
+                    continue
+                T = F_inv @ frames[name] @ _origin(vis.origin, f"link {name!r} visual")
+                color = None
+                if vis.material is not None:
+                    c = vis.material.color if vis.material.color is not None else colors.get(vis.material.name)
+                    color = None if c is None else tuple(float(x) for x in _finite(c.rgba, f"link {name!r} colour", (4,)))
+                try:
+                    visuals.append(VisualShape(link=i, shape=shape[0], size=shape[1], xyz=tuple(float(x) for x in T[:3, 3]),
+                                               rpy=_rpy(T[:3, :3]), color=color))
+                except ValidationError as exc:
+                    raise InputError(f"urdf: a visual of link {name!r}: {exc.errors()[0]['msg']}") from None
+    if meshes:
+        notes.append(f"{meshes} mesh visual{'s are' if meshes > 1 else ' is'} not drawn (a URDF upload carries "
+                     "no mesh files); boxes, cylinders and spheres are")
     limits = [{"lower": getattr(j.limit, "lower", None), "upper": getattr(j.limit, "upper", None),
                "velocity": getattr(j.limit, "velocity", None), "effort": getattr(j.limit, "effort", None)}
               for j in path]
     if any(v is not None for lim in limits for v in lim.values()):
         notes.append("joint limits are listed but not enforced by the simulation")
     params = SerialChainParams(links=link_params, gravity=(0.0, -_URDF_GRAVITY, 0.0),
-                               tool=tuple(_tidy(float(x)) for x in tool), task=None)
-    _check_moves_mass(params, [j.name for j in path])
+                               tool=tuple(_tidy(float(x)) for x in tool), task=None, visuals=visuals)
+    chain = _check_moves_mass(params, [j.name for j in path])
+    params = params.model_copy(update={"task": chain.task})  # the chain's own choice, written out
     base = np.eye(4)
     base[:3, :3], base[:3, 3] = rotations[0], origins[0]
     return UrdfArm(name=robot.name, params=params, joint_names=[j.name for j in path],

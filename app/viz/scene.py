@@ -9,7 +9,8 @@ Drawing conventions (all lengths in metres):
 * the planar arms of the chapter live in their own x-y plane with gravity
   along -y; the root node ``/lab`` turns that plane upright (model y -> world z);
 * ``chain``: an :class:`~app.arms.base.Arm` drawn from
-  :meth:`Arm.joint_positions` -- a box per link, a sphere per joint, the tool point;
+  :meth:`Arm.joint_positions` -- a box per link, a sphere per joint, the tool point; a serial chain's
+  own ``visuals`` (a URDF's boxes, cylinders, spheres) as well, each moving with its link's frame;
 * ``pendulum``: a non-arm plant with angular coordinates (the 1-DOF exercise
   systems, Example 10.3's kind of link), links hanging down at q = 0;
 * ``springs``: ``mass_spring_block`` / ``two_mass_system`` -- blocks sliding along
@@ -108,6 +109,24 @@ def _quat_x_to(d: Sequence[float]) -> tuple[float, float, float, float]:
     return (qx / m, qy / m, qz / m, qw / m)
 
 
+def _quat_of(R: np.ndarray) -> tuple[float, float, float, float]:
+    """The three.js quaternion (x, y, z, w) of a rotation matrix (Shepperd's method: the largest of the four)."""
+    t = float(R[0, 0] + R[1, 1] + R[2, 2])
+    if t > 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = ((R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s)
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = (0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s)
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = ((R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = ((R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s)
+    return tuple(float(x) for x in q)  # type: ignore[return-value]
+
+
 def _matrix(pos: Sequence[float], quat: Sequence[float], scale_x: float = 1.0) -> np.ndarray:
     """Homogeneous transform from a position, a three.js quaternion (x, y, z, w) and an x-scale."""
     x, y, z, w = quat
@@ -186,6 +205,12 @@ class Drawing:
                 d = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
                 out[f"link{i + 1}"] = Pose(tuple(a), _quat_x_to(d), math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2))
             out["tool"] = Pose(tuple(p[-1]))
+            shapes = self.visuals
+            if shapes:  # a chain's own shapes (a URDF's visuals), each moving with its link's frame
+                frames = self.model.frame_poses(q)
+                for k, v in enumerate(shapes):
+                    T = frames[v.link] @ v.transform()
+                    out[f"shape{k}"] = Pose(tuple(float(x) for x in T[:3, 3]), _quat_of(T[:3, :3]))
             return out
         if self.kind == "slider":  # blocks on parallel rails, one per coordinate
             for i in range(self.n):
@@ -199,6 +224,11 @@ class Drawing:
             out[f"mass{i + 1}"] = Pose((x, 0.0, 0.0))
             left = x + h
         return out
+
+    @property
+    def visuals(self) -> list[Any]:
+        """The chain's :class:`~app.dynamics.serial_chain.VisualShape` list (empty for every other plant)."""
+        return list(getattr(self.model.params, "visuals", None) or []) if self.kind == "chain" else []
 
     def trace_point(self, q: np.ndarray) -> np.ndarray:
         """The point whose path is drawn: the tool point, or the last block's centre."""
@@ -264,7 +294,28 @@ def _add_bodies(vis: Any, d: Drawing, group: str, q: np.ndarray, ghost: bool) ->
         elif name.startswith("mass"):
             b = d.block
             node["body"].set_object(g.Box([b, b, b]), mat["mass"])
+        elif name.startswith("shape"):
+            _add_shape(node, d.visuals[int(name[5:])], mat["link"] if ghost else None)
         node.set_transform(_matrix(pose.position, pose.quaternion))
+
+
+def _add_shape(node: Any, v: Any, ghost_material: Any) -> None:
+    """A chain's visual shape in its node's frame: box, sphere, or a cylinder along z (meshcat's is along y)."""
+    if ghost_material is not None:
+        material = ghost_material
+    elif v.color is not None:
+        r, gr, b, a = v.color
+        material = g.MeshLambertMaterial(color=(int(255 * r) << 16) + (int(255 * gr) << 8) + int(255 * b),
+                                         opacity=a, transparent=a < 1.0)
+    else:
+        material = g.MeshLambertMaterial(color=_LINK, opacity=0.85, transparent=True)
+    if v.shape == "box":
+        node["body"].set_object(g.Box(list(v.size)), material)
+    elif v.shape == "sphere":
+        node["body"].set_object(g.Sphere(v.size[0]), material)
+    else:
+        node["body"].set_object(g.Cylinder(v.size[1], v.size[0]), material)
+        node["body"].set_transform(np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]]))
 
 
 def _static(vis: Any, d: Drawing) -> None:
@@ -426,7 +477,7 @@ def animation_commands(model: Model, t: Sequence[float], q: Any, q_d: Any = None
         for name in poses[0]:
             lengths = [p[name].length for p in poses]
             varying = max(lengths) - min(lengths) > 1e-6
-            rotates = name.startswith("link")
+            rotates = name.startswith(("link", "shape"))
             for k, p in enumerate(poses):
                 pose = p[name]
                 with anim.at_frame(vis, k) as f:

@@ -373,13 +373,20 @@ def test_the_puma_560_preset_runs_and_shows_six_joints(page, server, artifacts):
 #: axis, a tool frame on a fixed joint (ROS's z-up convention; meshes are referenced but never loaded).
 _DESK_ARM_URDF = """<?xml version="1.0"?>
 <robot name="desk_arm">
-  <link name="base_link"><visual><geometry><mesh filename="package://desk_arm/base.stl"/></geometry></visual></link>
+  <material name="orange"><color rgba="0.95 0.55 0.15 1"/></material>
+  <link name="base_link"><visual><geometry><mesh filename="package://desk_arm/base.stl"/></geometry></visual>
+    <visual><origin xyz="0 0 0.05"/><geometry><cylinder radius="0.07" length="0.1"/></geometry></visual></link>
   <link name="waist"><inertial><origin xyz="0 0 0.05"/><mass value="1.5"/>
-    <inertia ixx="0.004" iyy="0.004" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial></link>
+    <inertia ixx="0.004" iyy="0.004" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0 0 0.05"/><geometry><box size="0.08 0.08 0.1"/></geometry><material name="orange"/></visual></link>
   <link name="upper_arm"><inertial><origin xyz="0.15 0 0"/><mass value="1.0"/>
-    <inertia ixx="0.0005" iyy="0.008" izz="0.008" ixy="0" ixz="0" iyz="0"/></inertial></link>
+    <inertia ixx="0.0005" iyy="0.008" izz="0.008" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0.15 0 0" rpy="0 1.5707963 0"/><geometry><cylinder radius="0.03" length="0.3"/></geometry>
+      <material name="orange"/></visual></link>
   <link name="forearm"><inertial><origin xyz="0.12 0 0"/><mass value="0.6"/>
-    <inertia ixx="0.0003" iyy="0.003" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial></link>
+    <inertia ixx="0.0003" iyy="0.003" izz="0.003" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0.125 0 0" rpy="0 1.5707963 0"/><geometry><cylinder radius="0.022" length="0.25"/></geometry>
+      <material name="orange"/></visual></link>
   <link name="tool0"/>
   <joint name="waist_yaw" type="revolute"><parent link="base_link"/><child link="waist"/>
     <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="20" velocity="3"/></joint>
@@ -402,7 +409,7 @@ def test_a_urdf_file_becomes_the_plant_and_runs(page, server, artifacts):
     wait_js(page, "document.getElementById('urdf-status').textContent.includes('3 joints')", timeout=15_000)
     assert page.input_value("#model-name") == "serial_chain"
     assert "waist_yaw, shoulder, elbow" in page.inner_text("#urdf-status")
-    assert "tool0" in page.inner_text("#urdf-status")
+    assert "tool0" in page.inner_text("#urdf-status") and "1 mesh visual is not drawn" in page.inner_text("#urdf-status")
     page.select_option("#controller-name", "computed_torque")
     _run(page, 1)
     assert page.evaluate("window.lab.runs.B.response.status") == "ok", page.inner_text("#status")
