@@ -52,7 +52,7 @@ let uid = 0;
  * place in the scenario), data-kind and data-default (JSON) for reading back.
  */
 export function fieldFor(path, name, rawSchema, defs = {}, value) {
-  const { schema: s } = resolve(rawSchema, defs);
+  const { schema: s, nullable } = resolve(rawSchema, defs);
   const kind = kindOf(s);
   if (kind === "const") return null;
   const id = `f${++uid}-${path.replace(/[^a-zA-Z0-9_-]/g, "-")}`;
@@ -68,8 +68,11 @@ export function fieldFor(path, name, rawSchema, defs = {}, value) {
     input = el("input", { ...common, type: "checkbox" });
     input.checked = Boolean(v);
   } else if (kind === "enum") {
-    input = el("select", common, ...s.enum.map((o) => el("option", { value: o }, o)));
+    // a choice that may be left out (null: the model picks, e.g. a chain's task) gets a blank first option
+    const blank = nullable ? [el("option", { value: "" }, "(default)")] : [];
+    input = el("select", common, ...blank, ...s.enum.map((o) => el("option", { value: o }, o)));
     if (v !== undefined && v !== null) input.value = v;
+    else if (nullable) input.value = "";
   } else if (kind === "json") {
     input = el("textarea", { ...common, rows: 2, spellcheck: "false" });
     input.value = formatValue(kind, v);

@@ -626,8 +626,9 @@ async function main() {
     if ($("live").checked) scheduleLive();
   });
   $("cancel").addEventListener("click", () => { if (runAbort) runAbort.abort(); });
-  $("scenario").addEventListener("input", scheduleLive);
-  $("scenario").addEventListener("change", (ev) => { if (ev.target.id !== "live") scheduleLive(); });
+  // not for the URDF box: its answer rebuilds the forms (and a live run would clear its error under it)
+  $("scenario").addEventListener("input", (ev) => { if (ev.target.id !== "urdf-file") scheduleLive(); });
+  $("scenario").addEventListener("change", (ev) => { if (ev.target.id !== "live" && ev.target.id !== "urdf-file") scheduleLive(); });
   $("scrub").addEventListener("input", () => state.view.seek(Number($("scrub").value)));
   $("damping-run").addEventListener("click", () => mapDamping(true));
 

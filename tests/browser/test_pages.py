@@ -338,6 +338,19 @@ def test_exercise_10_15_phase_portrait_has_v_with_the_potential_energy(page, ser
     page.screenshot(path=str(artifacts / "playground-phase-exercise-10-15-1280.png"), full_page=True)
 
 
+def test_a_choice_that_may_be_left_out_starts_blank(page, server):
+    """A nullable choice (the serial chain's task: null lets the chain pick) shows "(default)" and sends nothing,
+    rather than its first option (which would ask a spatial chain for a planar task)."""
+    _open_playground(page, f"{server}/playground")
+    page.select_option("#model-name", "serial_chain")
+    task = page.locator("[data-path='model.params.task']")
+    assert task.input_value() == "" and task.locator("option").first.text_content() == "(default)"
+    assert "task" not in page.evaluate("window.lab.buildScenario().model.params || {}")
+    page.click("#model-details summary")  # the plant's parameters are folded away at first
+    page.select_option("[data-path='model.params.task']", "position")
+    assert page.evaluate("window.lab.buildScenario().model.params.task") == "position"
+
+
 def test_every_preset_loads_into_the_forms(page, server):
     """Each preset of the dropdown (and of the chapter map's playground links) can be shown by the forms: choosing
     it fills them with its plant and law, with no error box (a preset the forms cannot show was once listed)."""
