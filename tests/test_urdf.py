@@ -369,7 +369,7 @@ def test_the_urdf_may_come_as_a_file_upload_or_as_the_body_itself(client):
     assert r.status_code == 200, r.text
     assert r.json() == want
     r = client.post("/api/models/urdf", files={"other": ("arm.urdf", text.encode(), "application/xml")})
-    assert r.status_code == 422 and r.json()["message"].startswith("body.file: expected the URDF as a file")
+    assert r.status_code == 422 and r.json()["message"] == "body.file: expected a file in the multipart field 'file'"
     r = client.post("/api/models/urdf", content=b"\xff\xfe<robot", headers={"content-type": "application/xml"})
     assert r.status_code == 422 and "UTF-8" in r.json()["message"]
     r = client.post("/api/models/urdf", content=b"{not json", headers={"content-type": "application/json"})

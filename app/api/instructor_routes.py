@@ -14,27 +14,13 @@ from fastapi.responses import PlainTextResponse
 from app.api.course_schemas import (COURSE_ERRORS, AssignmentIn, AssignmentPatch, BatchStatus, RetryIn, RetryOut,
                                     assignment_columns)
 from app.api.deps import CourseDep, InstructorPrincipal, instructor_principal
+from app.api.uploads import uploaded
 from app.course.context import CourseError
 
 __all__ = ["router"]
 
 router = APIRouter(prefix="/api/instructor", tags=["instructor"], dependencies=[Depends(instructor_principal)],
                    responses=COURSE_ERRORS)
-
-
-async def _upload(request: Request, field: str = "file") -> tuple[bytes, dict[str, str]]:
-    """The uploaded bytes: a multipart ``file`` field, or the raw body; plus the other form fields."""
-    ctype = request.headers.get("content-type", "")
-    if ctype.startswith("multipart/form-data"):
-        form = await request.form()
-        up = form.get(field)
-        if up is None or isinstance(up, str):
-            raise CourseError(422, ("body", field), f"expected a file in the multipart field {field!r}")
-        data = await up.read()
-        fields = {k: v for k, v in form.items() if isinstance(v, str)}
-        await form.close()
-        return data, fields
-    return await request.body(), {}
 
 
 @router.get("/roster", summary="The students")
@@ -47,7 +33,7 @@ async def import_roster(request: Request, course: CourseDep,
                         reset_codes: bool = Query(False, description="new codes for everyone")) -> dict[str, Any]:
     """Columns: student_id, email and name (or last_name + first_name). Students already on the roster are
     updated and keep their code unless `reset_codes`."""
-    data, _ = await _upload(request)
+    data, _ = await uploaded(request)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError:
@@ -112,7 +98,7 @@ def delete_assignment(assignment_id: str, course: CourseDep) -> None:
 async def create_batch(request: Request, course: CourseDep, exercise: Optional[str] = Query(
         None, description="the exercise every file is for (else named in each path)")) -> dict[str, Any]:
     """A zip (multipart field `file`, or the raw body) named as documented in the README."""
-    data, fields = await _upload(request)
+    data, fields = await uploaded(request)
     return course.batches.create_batch(data, exercise or fields.get("exercise") or None)
 
 

@@ -18,6 +18,7 @@ from app.arms.base import InputError
 from app.dynamics.urdf import chain_from_urdf
 from app.api.deps import current_principal
 from app.api.service import JOB_TOKEN_HEADER, Services
+from app.api.uploads import uploaded
 from app.course.context import CourseError
 from app.jobs.sweep import SweepRequest
 
@@ -73,20 +74,7 @@ async def _urdf_text(request: Request) -> str:
             return UrdfImport.model_validate_json(await request.body()).urdf
         except ValidationError as exc:
             raise ApiError(422, [(("body", *e["loc"]), clean_msg(e["msg"])) for e in exc.errors()]) from None
-    if ctype == "multipart/form-data":
-        try:
-            form = await request.form()
-        except Exception:  # noqa: BLE001 -- starlette's 400 for a body that is not multipart as it says
-            raise ApiError(422, [(("body", "file"), "the body is not valid multipart/form-data")]) from None
-        try:
-            upload = form.get("file")
-            if upload is None or isinstance(upload, str):
-                raise ApiError(422, [(("body", "file"), "expected the URDF as a file in the multipart field 'file'")])
-            data = await upload.read()
-        finally:
-            await form.close()
-    else:
-        data = await request.body()
+    data, _ = await uploaded(request)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError:

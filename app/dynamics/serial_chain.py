@@ -134,12 +134,10 @@ class VisualShape(BaseModel):
 
     def transform(self) -> np.ndarray:
         """The shape's 4 x 4 placement in its link's frame (URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll))."""
-        r, p, y = self.rpy
-        cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+        from scipy.spatial.transform import Rotation  # late: only the 3-D view needs it, not every chain's user
+
         T = np.eye(4)
-        T[:3, :3] = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]]
+        T[:3, :3] = Rotation.from_euler("xyz", self.rpy).as_matrix()   # lower case: fixed axes, as URDF's rpy
         T[:3, 3] = self.xyz
         return T
 

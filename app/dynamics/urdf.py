@@ -32,11 +32,13 @@ from __future__ import annotations
 
 import io
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
 import numpy as np
 from pydantic import ValidationError
+from scipy.spatial.transform import Rotation
 
 from app.arms.base import InputError
 from app.dynamics.serial_chain import MAX_LINKS, LinkParams, SerialChainParams, VisualShape
@@ -319,8 +321,8 @@ def _dh_frames(points: list[np.ndarray], axes: list[np.ndarray], mount: np.ndarr
     return rotations, origins, dh
 
 
-def _check_moves_mass(params: SerialChainParams, names: list[str]) -> Any:
-    """The chain, unless its M(q) is singular wherever it is tried: some joint motion moves no mass or
+def _chain_moving_mass(params: SerialChainParams, names: list[str]) -> Any:
+    """The chain of ``params``, unless its M(q) is singular wherever it is tried: some joint motion moves no mass or
     inertia (a massless link at the end, two massless links turning about one axis), so qdd is undefined."""
     from app.dynamics.serial_chain import SerialChain
 
@@ -353,11 +355,11 @@ def _shape(geometry: Any) -> tuple[str, tuple[float, float, float]] | None:
 
 
 def _rpy(R: np.ndarray) -> tuple[float, float, float]:
-    """URDF's fixed-axis roll, pitch, yaw of R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    pitch = math.asin(max(-1.0, min(1.0, -float(R[2, 0]))))
-    if abs(abs(R[2, 0]) - 1.0) < 1e-12:   # pitch = +-90 deg: only roll - yaw (or roll + yaw) is defined
-        return math.atan2(-float(R[1, 2]), float(R[1, 1])), pitch, 0.0
-    return math.atan2(float(R[2, 1]), float(R[2, 2])), pitch, math.atan2(float(R[1, 0]), float(R[0, 0]))
+    """URDF's fixed-axis roll, pitch, yaw of R = Rz(yaw) Ry(pitch) Rx(roll) (at pitch = +-90 deg scipy sets
+    yaw to 0 and says so; the angles still give R)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return tuple(float(a) for a in Rotation.from_matrix(R).as_euler("xyz"))  # type: ignore[return-value]
 
 
 def _tidy(x: float) -> float:
@@ -463,7 +465,7 @@ def chain_from_urdf(text: str | bytes) -> UrdfArm:
         notes.append("joint limits are listed but not enforced by the simulation")
     params = SerialChainParams(links=link_params, gravity=(0.0, -_URDF_GRAVITY, 0.0),
                                tool=tuple(_tidy(float(x)) for x in tool), task=None, visuals=visuals)
-    chain = _check_moves_mass(params, [j.name for j in path])
+    chain = _chain_moving_mass(params, [j.name for j in path])
     params = params.model_copy(update={"task": chain.task})  # the chain's own choice, written out
     base = np.eye(4)
     base[:3, :3], base[:3, 3] = rotations[0], origins[0]

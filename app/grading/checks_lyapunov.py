@@ -311,8 +311,9 @@ def _v(ctx: "Context", name: str, s: _Setup, x: np.ndarray) -> float:
     return float(ctx.session.call(name, *args, expect_shape=(), timeout=ctx.left()))
 
 
-def _rate(ctx: "Context", name: str, s: _Setup, x: np.ndarray, v0: float) -> tuple[float, float, np.ndarray]:
-    """(measured dv/dt along the true closed loop at x, its tolerance scale, f(x))."""
+def _rate(ctx: "Context", name: str, s: _Setup, x: np.ndarray, v0: float,
+          vx: float | None = None) -> tuple[float, float, np.ndarray]:
+    """(measured dv/dt along the true closed loop at x, its tolerance scale, f(x)); ``vx``: v(x) if known."""
     fx = s.f(x)
     fs = float(np.linalg.norm(fx / s.w))
     if fs == 0.0:
@@ -322,7 +323,7 @@ def _rate(ctx: "Context", name: str, s: _Setup, x: np.ndarray, v0: float) -> tup
     h = 6e-6 * max(1.0, float(np.max(np.abs(x / s.w)))) / fs
     rate = (_v(ctx, name, s, x + h * fx) - _v(ctx, name, s, x - h * fx)) / (2.0 * h)
     r = max(s.scaled(x), 1e-12)
-    scale = abs(_v(ctx, name, s, x) - v0) * fs / r
+    scale = abs((_v(ctx, name, s, x) if vx is None else vx) - v0) * fs / r
     return rate, scale, fx
 
 
@@ -473,7 +474,7 @@ def _plane(ctx: "Context", check: LyapunovDecreaseCheck, s: _Setup, v0: float, f
                 x = s.x_star.copy()
                 x[joint], x[n + joint] = xv, yv
                 z[i, k] = _v(ctx, name, s, x)
-                rate, scale, _ = _rate(ctx, name, s, x, v0)
+                rate, scale, _ = _rate(ctx, name, s, x, v0, z[i, k])
                 if rate > check.vdot_rtol * max(scale, floor):
                     rising["x"].append(float(xv))
                     rising["y"].append(float(yv))

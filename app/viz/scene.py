@@ -34,6 +34,7 @@ import numpy as np
 import meshcat
 import meshcat.geometry as g
 import umsgpack
+from scipy.spatial.transform import Rotation
 from meshcat.animation import Animation
 
 from app.arms.base import Arm, InputError, Model
@@ -110,21 +111,8 @@ def _quat_x_to(d: Sequence[float]) -> tuple[float, float, float, float]:
 
 
 def _quat_of(R: np.ndarray) -> tuple[float, float, float, float]:
-    """The three.js quaternion (x, y, z, w) of a rotation matrix (Shepperd's method: the largest of the four)."""
-    t = float(R[0, 0] + R[1, 1] + R[2, 2])
-    if t > 0:
-        s = 2.0 * math.sqrt(1.0 + t)
-        q = ((R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s)
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = (0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s)
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = ((R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = ((R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s)
-    return tuple(float(x) for x in q)  # type: ignore[return-value]
+    """The three.js quaternion (x, y, z, w) of a rotation matrix (scipy's, scalar last as three.js has it)."""
+    return tuple(float(x) for x in Rotation.from_matrix(R).as_quat())  # type: ignore[return-value]
 
 
 def _matrix(pos: Sequence[float], quat: Sequence[float], scale_x: float = 1.0) -> np.ndarray:
